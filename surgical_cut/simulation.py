@@ -1,0 +1,176 @@
+"""One frame of the simulation: poses -> cut -> weights -> solver substeps -> surface.
+
+The public, ROS-free Python API::
+
+    scene = load_scene("config/default_scene.yaml")
+    sim = Simulation(scene, device="cpu")
+    sim.push_tool_pose(stamp_s, position_xyz, quat_xyzw)   # queued, no work done
+    stats = sim.step(dt)
+    verts, tris = sim.surface()
+
+Stages with no work in a frame are skipped and do not appear in ``FrameStats.timings``.
+The cut, occlusion and solver stages are filled in by later subsystems without changing
+these signatures; until then the surface is the scene's rest shape.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .scene import Scene
+from .shapes import shape_surface
+
+__all__ = ["Simulation", "FrameStats", "ToolPose", "resolve_device"]
+
+#: Stage names in frame order; the ROS node appends "encode" and "publish".
+STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface")
+
+
+def resolve_device(device: str) -> str:
+    """Maps ``"auto"`` to ``"cuda:0"`` when Warp sees a CUDA device, else ``"cpu"``.
+
+    Raises:
+        ValueError: ``device`` is not ``auto``, ``cpu`` or an available ``cuda:N``.
+    """
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING  # no greeting on every node start
+    wp.init()
+    if device == "auto":
+        return "cuda:0" if wp.is_cuda_available() else "cpu"
+    available = [d.alias for d in wp.get_devices()]
+    if device not in available:
+        raise ValueError(f"device {device!r} is not available; this machine has "
+                         f"{', '.join(['auto'] + available)}")
+    return device
+
+
+@dataclass(frozen=True)
+class ToolPose:
+    """A tool pose: ``stamp`` [s], ``position`` [m] (3,), ``quat_xyzw`` unit (4,), tissue frame."""
+
+    stamp: float
+    position: np.ndarray
+    quat_xyzw: np.ndarray
+
+
+@dataclass
+class FrameStats:
+    """What one :meth:`Simulation.step` did.
+
+    ``timings``: seconds per stage that ran this frame (see ``STAGES``); ``poses``: tool poses
+    consumed; ``surface_changed``: whether :meth:`Simulation.surface` differs from the last
+    frame; ``triangles`` and ``phyxels``: current counts (phyxels are 0 until the meshless
+    solver exists).
+    """
+
+    timings: dict[str, float] = field(default_factory=dict)
+    poses: int = 0
+    surface_changed: bool = False
+    triangles: int = 0
+    phyxels: int = 0
+
+
+class Simulation:
+    """Cutting simulation of one scene on one Warp device.
+
+    Args:
+        scene: a validated scene (:func:`surgical_cut.load_scene`).
+        device: ``"cpu"``, ``"cuda:N"`` or ``"auto"`` (CUDA when present, else CPU).
+    """
+
+    def __init__(self, scene: Scene, device: str = "auto"):
+        self.scene = scene
+        self.device = resolve_device(device)
+        self._rest_vertices, self._triangles = shape_surface(scene)
+        self._queue: deque[ToolPose] = deque()
+        self.reset()
+
+    # -- input -------------------------------------------------------------------------------
+
+    def push_tool_pose(self, stamp_s: float, position_xyz: Sequence[float],
+                       quat_xyzw: Sequence[float]) -> None:
+        """Queues a tool pose for the next :meth:`step`; no simulation work is done here.
+
+        Args:
+            stamp_s: time of the pose [s].
+            position_xyz: tool-frame origin in the tissue frame [m], (3,).
+            quat_xyzw: tool orientation, unit quaternion (x, y, z, w).
+
+        Raises:
+            ValueError: wrong shapes, non-finite values or a quaternion that is not unit
+                (within 1e-3); callers that must not raise validate first (msg_adapters).
+        """
+        p = np.asarray(position_xyz, dtype=np.float64)
+        q = np.asarray(quat_xyzw, dtype=np.float64)
+        if p.shape != (3,) or q.shape != (4,):
+            raise ValueError(f"position must have shape (3,) and quaternion (4,), got "
+                             f"{p.shape} and {q.shape}")
+        if not (math.isfinite(stamp_s) and np.isfinite(p).all() and np.isfinite(q).all()):
+            raise ValueError("tool pose has non-finite values")
+        if abs(np.linalg.norm(q) - 1.0) > 1e-3:
+            raise ValueError(f"quaternion norm is {np.linalg.norm(q):.6f}, expected 1")
+        self._queue.append(ToolPose(float(stamp_s), p, q / np.linalg.norm(q)))
+
+    # -- the frame ---------------------------------------------------------------------------
+
+    def step(self, dt: float) -> FrameStats:
+        """Advances the simulation by one frame of ``dt`` seconds and returns its stats."""
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        stats = FrameStats(triangles=len(self._triangles))
+
+        t0 = time.perf_counter()
+        while self._queue:
+            self.tool_pose = self._queue.popleft()
+            stats.poses += 1
+        if stats.poses:
+            stats.timings["poses"] = time.perf_counter() - t0
+
+        if self._surface_dirty:
+            t0 = time.perf_counter()
+            self._vertices = self._rest_vertices.astype(np.float32)
+            self._surface_dirty = False
+            stats.surface_changed = True
+            stats.timings["surface"] = time.perf_counter() - t0
+
+        self.time += dt
+        self.frame += 1
+        return stats
+
+    # -- output ------------------------------------------------------------------------------
+
+    def surface(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current tissue surface, tissue frame.
+
+        Returns:
+            vertices [m], (V, 3) float32; triangles (T, 3) int32, counter-clockwise seen
+            from outside. A piece shares its vertices; the two walls of a cut have their own.
+        """
+        return self._vertices, self._triangles
+
+    def cut(self, triangles: np.ndarray) -> None:
+        """Inserts world-space cut triangles [m], (K, 3, 3) (the path of the blade's sweep)."""
+        raise NotImplementedError(
+            "Simulation.cut() needs the splitting-cubes surface, which is not implemented yet; "
+            "the surface stays the scene's rest shape")
+
+    def reset(self) -> None:
+        """Back to the rest shape at time 0, with no queued poses."""
+        self._queue.clear()
+        self.time = 0.0
+        self.frame = 0
+        self.tool_pose: ToolPose | None = None
+        self._vertices = self._rest_vertices.astype(np.float32)
+        self._surface_dirty = True
+
+    @property
+    def phyxel_count(self) -> int:
+        """Number of meshless samples (0 until the meshless solver exists)."""
+        return 0

@@ -1,0 +1,99 @@
+"""The Python API of Simulation: pose queue, frame stats, surface, reset, errors."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from surgical_cut import Simulation, default_scene_path, load_scene
+from surgical_cut.simulation import STAGES, resolve_device
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Simulation(load_scene(default_scene_path()), device="cpu")
+
+
+def test_auto_device_is_cpu_without_cuda():
+    import warp as wp
+
+    wp.init()
+    assert resolve_device("auto") == ("cuda:0" if wp.is_cuda_available() else "cpu")
+
+
+def test_unknown_device_is_refused_with_the_choices():
+    with pytest.raises(ValueError, match="'cuda:7' is not available.*auto, cpu"):
+        resolve_device("cuda:7")
+
+
+def test_push_queues_and_step_consumes_every_pose(sim):
+    sim.reset()
+    for k in range(17):
+        sim.push_tool_pose(0.001 * k, [0.001 * k, 0.0, 0.02], [0.0, 0.0, 0.0, 1.0])
+    stats = sim.step(1 / 60)
+    assert stats.poses == 17
+    assert set(stats.timings) <= set(STAGES) and "poses" in stats.timings
+    assert sim.tool_pose.stamp == pytest.approx(0.016)
+    np.testing.assert_allclose(sim.tool_pose.position, [0.016, 0.0, 0.02])
+    assert sim.step(1 / 60).poses == 0
+
+
+def test_idle_frame_skips_every_stage(sim):
+    sim.reset()
+    first = sim.step(1 / 60)
+    assert first.surface_changed and "surface" in first.timings
+    idle = sim.step(1 / 60)
+    assert idle.timings == {} and not idle.surface_changed
+    assert sim.time == pytest.approx(2 / 60) and sim.frame == 2
+
+
+def test_surface_is_the_closed_rest_shape(sim):
+    sim.reset()
+    stats = sim.step(1 / 60)
+    v, t = sim.surface()
+    assert v.dtype == np.float32 and v.shape[1] == 3 and t.dtype == np.int32
+    assert stats.triangles == len(t)
+    mesh = trimesh.Trimesh(v, t, process=False)
+    assert mesh.is_watertight and mesh.volume > 0
+    lo, hi = sim.scene.bounds
+    assert (v >= lo - 1e-7).all() and (v <= hi + 1e-7).all()
+
+
+def test_quaternion_is_normalised_within_tolerance(sim):
+    sim.reset()
+    sim.push_tool_pose(0.0, [0, 0, 0], [0.0, 0.0, 0.0, 1.0005])
+    sim.step(1 / 60)
+    assert np.linalg.norm(sim.tool_pose.quat_xyzw) == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("stamp, pos, quat, words", [
+    (0.0, [0, 0], [0, 0, 0, 1], "shape"),
+    (0.0, [0, np.nan, 0], [0, 0, 0, 1], "non-finite"),
+    (np.inf, [0, 0, 0], [0, 0, 0, 1], "non-finite"),
+    (0.0, [0, 0, 0], [0, 0, 0, 2], "quaternion norm"),
+])
+def test_bad_pose_raises_and_is_not_queued(sim, stamp, pos, quat, words):
+    sim.reset()
+    with pytest.raises(ValueError, match=words):
+        sim.push_tool_pose(stamp, pos, quat)
+    assert sim.step(1 / 60).poses == 0
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.01, float("nan")])
+def test_step_refuses_bad_dt(sim, dt):
+    with pytest.raises(ValueError, match="dt must be"):
+        sim.step(dt)
+
+
+def test_cut_says_it_is_not_there_yet(sim):
+    with pytest.raises(NotImplementedError, match="splitting-cubes"):
+        sim.cut(np.zeros((1, 3, 3)))
+
+
+def test_reset_returns_to_time_zero_and_drops_the_queue(sim):
+    sim.push_tool_pose(0.0, [0, 0, 0], [0, 0, 0, 1])
+    sim.step(0.5)
+    sim.push_tool_pose(0.6, [0, 0, 0], [0, 0, 0, 1])
+    sim.reset()
+    assert sim.time == 0.0 and sim.frame == 0 and sim.tool_pose is None
+    stats = sim.step(1 / 60)
+    assert stats.poses == 0 and stats.surface_changed
