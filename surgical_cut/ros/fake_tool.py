@@ -1,0 +1,106 @@
+"""surgical_cut_fake_tool: publishes a scripted tool trajectory as PoseStamped, like a haptic device.
+
+Parameters (all ``--ros-args -p name:=value``): ``trajectory`` (incision, circle, random),
+``rate`` [Hz] (default 1000), ``speed`` [m/s] (0.02), ``depth`` [m] (0.010), ``seed`` (0),
+``duration`` [s] (0: the trajectory's own length), ``scene`` (its tissue bounds place the
+path), ``frame_id`` ('tissue'), ``topic`` ('tool/measured_cp'). It exits 0 once the
+trajectory is done; poses are published on a wall-clock schedule, catching up after a
+stall instead of drifting.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.exceptions import NameValidationException, ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from surgical_cut import SceneError, default_scene_path, load_scene
+from surgical_cut.trajectories import TRAJECTORIES, make_trajectory
+
+from .qos import FAKE_TOOL_QOS
+
+
+class FakeToolNode(Node):
+    """Publishes ``trajectory`` at ``rate``; :meth:`run` blocks until it is done."""
+
+    def __init__(self, **kwargs):
+        super().__init__("surgical_cut_fake_tool", **kwargs)
+        defaults = {"trajectory": "incision", "rate": 1000.0, "speed": 0.02, "depth": 0.010,
+                    "seed": 0, "duration": 0.0, "scene": str(default_scene_path()),
+                    "frame_id": "tissue", "topic": "tool/measured_cp"}
+        for name, default in defaults.items():
+            number = isinstance(default, float)
+            self.declare_parameter(name, default, ParameterDescriptor(
+                name=name, read_only=True, dynamic_typing=number,
+                type=ParameterType.PARAMETER_NOT_SET if number else ParameterType.PARAMETER_STRING
+                if isinstance(default, str) else ParameterType.PARAMETER_INTEGER))
+        p = {name: self.get_parameter(name).value for name in defaults}
+        for name in ("rate", "speed", "depth", "duration"):
+            v = p[name]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0 or \
+                    (v == 0 and name != "duration"):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if p["trajectory"] not in TRAJECTORIES:
+            raise ValueError(f"trajectory must be one of {', '.join(TRAJECTORIES)}, "
+                             f"got {p['trajectory']!r}")
+        scene = load_scene(p["scene"])
+        self.trajectory = make_trajectory(p["trajectory"], scene.bounds, speed=float(p["speed"]),
+                                          depth=float(p["depth"]), seed=int(p["seed"]))
+        self.rate = float(p["rate"])
+        self.duration = float(p["duration"]) or self.trajectory.duration
+        self.frame_id = p["frame_id"]
+        self.publisher = self.create_publisher(PoseStamped, p["topic"], FAKE_TOOL_QOS)
+        self.published = 0
+
+    def run(self) -> int:
+        """Publishes until the duration is over (or shutdown); returns the number published."""
+        self.get_logger().info(
+            f"{self.trajectory.name} for {self.duration:.2f} s at {self.rate:g} Hz on "
+            f"{self.publisher.topic_name}")
+        period = 1.0 / self.rate
+        n_total = int(self.duration * self.rate) + 1
+        start = time.monotonic()
+        msg = PoseStamped()
+        msg.header.frame_id = self.frame_id
+        while self.published < n_total and rclpy.ok(context=self.context):
+            due = min(n_total, int((time.monotonic() - start) / period) + 1)
+            positions, quats = self.trajectory.pose(np.arange(self.published, due) * period)
+            for pos, quat in zip(positions.tolist(), quats.tolist()):
+                msg.header.stamp = self.get_clock().now().to_msg()
+                o, q = msg.pose.position, msg.pose.orientation
+                o.x, o.y, o.z = pos
+                q.x, q.y, q.z, q.w = quat
+                self.publisher.publish(msg)
+            self.published = due
+            time.sleep(max(0.0, start + due * period - time.monotonic()))
+        return self.published
+
+
+def main(args=None) -> int:
+    """Console script; exits 0 when the trajectory is done, 2 for unusable parameters."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = FakeToolNode()
+        node.run()
+    except (SceneError, ValueError, ParameterException, NameValidationException) as exc:
+        print(f"surgical_cut_fake_tool: error: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

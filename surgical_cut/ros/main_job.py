@@ -1,0 +1,161 @@
+"""surgical_cut_demo: the main job. Node + fake tool in their own processes over real DDS.
+
+Starts ``surgical_cut_node`` on a scene, waits for its first surface, runs
+``surgical_cut_fake_tool`` along a scripted cut, stops the node with SIGINT and writes into
+``--out``: ``surface.png`` (the last ``tissue/mesh`` received over DDS, rendered),
+``timing.json`` (the node's whole-run stage timings) and ``timing.txt`` (the same as a table).
+Exits 0 on success, 2 for a bad scene or arguments, 1 when a process fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from surgical_cut import SceneError, default_scene_path, load_scene
+from surgical_cut.trajectories import TRAJECTORIES
+
+STARTUP_TIMEOUT_S = 120.0  # first start compiles Warp kernels; later starts hit the cache
+
+
+def _arguments(argv):
+    ap = argparse.ArgumentParser(prog="surgical_cut_demo", description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default=str(default_scene_path()), help="scene YAML file")
+    ap.add_argument("--device", default="cpu", help="cpu (default), cuda:0 or auto")
+    ap.add_argument("--trajectory", default="incision", choices=TRAJECTORIES)
+    ap.add_argument("--duration", type=float, default=0.0,
+                    help="seconds of tool motion (default: the trajectory's own length)")
+    ap.add_argument("--speed", type=float, default=0.02, help="tool speed [m/s]")
+    ap.add_argument("--rate", type=float, default=1000.0, help="tool pose rate [Hz]")
+    ap.add_argument("--frame-rate", type=float, default=60.0, help="simulation frames/s")
+    ap.add_argument("--out", default="output/demo", help="output folder")
+    return ap.parse_args(argv)
+
+
+def _table(summary: dict) -> str:
+    lines = [f"scene   {summary['scene']}", f"device  {summary['device']}",
+             f"frames  {summary['frames']} in {summary['duration_s']:.2f} s "
+             f"({summary['frame_rate_hz']:.1f} of {summary['frame_rate_target_hz']:g} frames/s)",
+             f"poses   {summary['poses_accepted']} accepted, rejected: "
+             f"{summary['poses_rejected'] or 'none'}",
+             f"surface {summary['triangles']} triangles, {summary['phyxels']} phyxels", "",
+             f"{'stage':<10}{'frames':>8}{'median ms':>12}{'p95 ms':>10}{'max ms':>10}"]
+    for stage, s in summary["stages"].items():
+        lines.append(f"{stage:<10}{s['count']:>8}{s['median_ms']:>12.3f}{s['p95_ms']:>10.3f}"
+                     f"{s['max_ms']:>10.3f}")
+    return "\n".join(lines) + "\n"
+
+
+class _Listener:
+    """A third process's view of the node: the latest tissue/mesh, over real DDS."""
+
+    def __init__(self):
+        import rclpy
+        from shape_msgs.msg import Mesh
+
+        from .qos import SURFACE_QOS
+
+        self._rclpy = rclpy
+        rclpy.init()
+        self.node = rclpy.create_node("surgical_cut_demo")
+        self.mesh = None
+        self.node.create_subscription(Mesh, "tissue/mesh", self._on_mesh, SURFACE_QOS)
+
+    def _on_mesh(self, msg):
+        self.mesh = msg
+
+    def spin_until(self, done, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while not done() and time.monotonic() < end:
+            self._rclpy.spin_once(self.node, timeout_sec=0.05)
+        return done()
+
+    def arrays(self):
+        m = self.mesh
+        v = np.array([(p.x, p.y, p.z) for p in m.vertices], dtype=np.float64).reshape(-1, 3)
+        t = np.array([tri.vertex_indices for tri in m.triangles], dtype=np.int64).reshape(-1, 3)
+        return v, t
+
+    def close(self):
+        self.node.destroy_node()
+        self._rclpy.try_shutdown()
+
+
+def _stop(proc: subprocess.Popen, timeout_s: float = 20.0) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def main(argv=None) -> int:
+    args = _arguments(argv)
+    try:
+        load_scene(args.scene)
+    except SceneError as exc:
+        print(f"surgical_cut_demo: error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    summary_path = out / "timing.json"
+    summary_path.unlink(missing_ok=True)
+    # keep the demo's DDS traffic on this machine unless the user asked otherwise
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+    node_cmd = [sys.executable, "-m", "surgical_cut.ros.node", "--ros-args",
+                "-p", f"scene:={Path(args.scene).resolve()}", "-p", f"device:={args.device}",
+                "-p", f"frame_rate:={args.frame_rate}", "-p", f"summary_file:={summary_path}"]
+    tool_cmd = [sys.executable, "-m", "surgical_cut.ros.fake_tool", "--ros-args",
+                "-p", f"scene:={Path(args.scene).resolve()}", "-p", f"trajectory:={args.trajectory}",
+                "-p", f"duration:={args.duration}", "-p", f"speed:={args.speed}",
+                "-p", f"rate:={args.rate}"]
+    listener = _Listener()
+    node = subprocess.Popen(node_cmd)
+    tool = None
+    try:
+        if not listener.spin_until(lambda: listener.mesh is not None or node.poll() is not None,
+                                   STARTUP_TIMEOUT_S) or listener.mesh is None:
+            print(f"surgical_cut_demo: error: the node published no surface "
+                  f"(exit status {node.poll()})", file=sys.stderr)
+            return 2 if node.poll() == 2 else 1
+        print(f"surgical_cut_demo: node is up; tool runs '{args.trajectory}'", flush=True)
+        tool = subprocess.Popen(tool_cmd)
+        listener.spin_until(lambda: tool.poll() is not None, 3600.0)
+        listener.spin_until(lambda: False, 0.3)  # the node's last frames take the last poses
+        if tool.returncode != 0:
+            print(f"surgical_cut_demo: error: fake tool exited with {tool.returncode}",
+                  file=sys.stderr)
+            return 1
+        node_status = _stop(node)
+        if node_status != 0 or not summary_path.is_file():
+            print(f"surgical_cut_demo: error: node exited with {node_status}", file=sys.stderr)
+            return 1
+        from surgical_cut.render import render_surface, save_png
+
+        png = save_png(render_surface(*listener.arrays()), out / "surface.png")
+        summary = json.loads(summary_path.read_text())
+        table = _table(summary)
+        (out / "timing.txt").write_text(table)
+        print(table + f"\nsurgical_cut_demo: wrote {png}, {summary_path}, {out / 'timing.txt'}")
+        return 0
+    finally:
+        for proc in (tool, node):
+            if proc is not None:
+                _stop(proc)
+        listener.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,117 @@
+"""Scripted tool trajectories in the tissue frame, for the fake tool publisher and tests.
+
+The tool frame has its origin at the blade tip with the blade along +z, so the identity
+orientation holds the blade vertical, tip down. Every trajectory starts and ends outside the
+tissue so that a cut has an entry and an exit.
+
+- ``incision``: a straight cut across the top (along y, through the centre), ``depth`` deep.
+- ``circle``: plunge, one turn of a vertical blade around a circle, lift: cuts a cylinder
+  out of the block (the paper's Fig. 9) when the blade is longer than the block is thick.
+- ``random``: a seeded smooth random path over the top, dipping up to ``depth``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["Trajectory", "make_trajectory", "TRAJECTORIES"]
+
+TRAJECTORIES = ("incision", "circle", "random")
+_MARGIN = 0.005  # [m] start and end this far outside the tissue
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A tool path: ``duration`` [s]; ``pose(t)`` -> position [m] (N, 3), quat_xyzw (N, 4)
+    for times ``t`` [s] (N,), clamped to [0, duration]."""
+
+    name: str
+    duration: float
+    _pose: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+    def pose(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=np.float64)), 0.0, self.duration)
+        return self._pose(t)
+
+
+def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
+    """Rotations about +z (the blade axis) by ``yaw`` [rad], (N, 4) xyzw."""
+    q = np.zeros((len(yaw), 4))
+    q[:, 2], q[:, 3] = np.sin(yaw / 2), np.cos(yaw / 2)
+    return q
+
+
+def _polyline(points: np.ndarray, speed: float) -> tuple[float, Callable]:
+    """Constant-speed motion through ``points`` [m] (K, 3); yaw follows the horizontal heading."""
+    seg = np.diff(points, axis=0)
+    arrive = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))]) / speed
+
+    def pose(t):
+        pos = np.stack([np.interp(t, arrive, points[:, k]) for k in range(3)], axis=1)
+        i = np.clip(np.searchsorted(arrive, t, side="right") - 1, 0, len(seg) - 1)
+        heading = np.arctan2(seg[i, 1], seg[i, 0])
+        return pos, _yaw_quat(heading)
+
+    return float(arrive[-1]), pose
+
+
+def make_trajectory(name: str, bounds: np.ndarray, *, speed: float = 0.02,
+                    depth: float = 0.010, seed: int = 0) -> Trajectory:
+    """Builds a scripted trajectory for tissue with rest ``bounds`` [m] (2, 3).
+
+    Args:
+        name: one of ``TRAJECTORIES``.
+        speed: tool speed [m/s] along the path.
+        depth: incision depth below the top face [m] (``incision``, ``random``).
+        seed: random seed (``random``).
+    """
+    if name not in TRAJECTORIES:
+        raise ValueError(f"unknown trajectory {name!r}; choose one of {', '.join(TRAJECTORIES)}")
+    if not speed > 0 or not depth > 0:
+        raise ValueError(f"speed and depth must be > 0, got speed={speed!r}, depth={depth!r}")
+    lo, hi = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
+    c = 0.5 * (lo + hi)
+    top = hi[2]
+
+    if name == "incision":
+        z = top - depth
+        path = np.array([[c[0], lo[1] - _MARGIN, z], [c[0], hi[1] + _MARGIN, z]])
+        duration, pose = _polyline(path, speed)
+        return Trajectory(name, duration, pose)
+
+    if name == "circle":
+        radius = 0.3 * min(hi[0] - lo[0], hi[1] - lo[1])
+        z_cut, z_out = lo[2] - 0.002, top + _MARGIN
+        t_plunge = (z_out - z_cut) / speed
+        t_turn = 2 * np.pi * radius / speed
+
+        def circle(t):
+            phase = np.clip((t - t_plunge) / t_turn, 0.0, 1.0) * 2 * np.pi
+            z = np.where(t < t_plunge, z_out - speed * t,
+                         np.where(t < t_plunge + t_turn, z_cut,
+                                  z_cut + speed * (t - t_plunge - t_turn)))
+            pos = np.stack([c[0] + radius * np.cos(phase), c[1] + radius * np.sin(phase), z], 1)
+            return pos, _yaw_quat(phase + np.pi / 2)
+
+        return Trajectory(name, 2 * t_plunge + t_turn, circle)
+
+    # random: sums of sinusoids, bounded to the inner 80% of the top face
+    rng = np.random.default_rng(seed)
+    half = 0.4 * (hi - lo)
+    freq = rng.uniform(0.5, 1.5, size=(3, 3)) * speed / (2 * np.pi * half[:2].mean())
+    phase = rng.uniform(0, 2 * np.pi, size=(3, 3))
+    amp = rng.dirichlet(np.ones(3), size=3)
+    duration = 5.0
+
+    def wander(t):
+        w = np.einsum("kj,kjn->nk", amp, np.sin(2 * np.pi * freq[..., None] * t + phase[..., None]))
+        envelope = np.sin(np.pi * t / duration)  # enters from above and leaves upwards
+        pos = np.empty((len(t), 3))
+        pos[:, :2] = c[:2] + half[:2] * w[:, :2]
+        pos[:, 2] = top + _MARGIN - (depth + _MARGIN) * envelope * (0.75 + 0.25 * w[:, 2])
+        return pos, _yaw_quat(np.pi * w[:, 2])
+
+    return Trajectory(name, duration, wander)
