@@ -3,9 +3,11 @@
 Parameters (all ``--ros-args -p name:=value``): ``trajectory`` (incision, circle, random),
 ``rate`` [Hz] (default 1000), ``speed`` [m/s] (0.02), ``depth`` [m] (0.010), ``seed`` (0),
 ``duration`` [s] (0: the trajectory's own length), ``scene`` (its tissue bounds place the
-path), ``frame_id`` ('tissue'), ``topic`` ('tool/measured_cp'). It exits 0 once the
-trajectory is done; poses are published on a wall-clock schedule, catching up after a
-stall instead of drifting.
+path), ``frame_id`` ('tissue'), ``topic`` ('tool/measured_cp'), ``wait_for_subscriber`` [s]
+(10: the trajectory starts once a subscriber is matched, so that a scripted test loses no
+poses to discovery; 0 starts at once, like a real device). It exits 0 once the trajectory
+is done; poses are published on a wall-clock schedule, catching up after a stall instead
+of drifting.
 """
 
 from __future__ import annotations
@@ -34,7 +36,8 @@ class FakeToolNode(Node):
         super().__init__("surgical_cut_fake_tool", **kwargs)
         defaults = {"trajectory": "incision", "rate": 1000.0, "speed": 0.02, "depth": 0.010,
                     "seed": 0, "duration": 0.0, "scene": str(default_scene_path()),
-                    "frame_id": "tissue", "topic": "tool/measured_cp"}
+                    "frame_id": "tissue", "topic": "tool/measured_cp",
+                    "wait_for_subscriber": 10.0}
         for name, default in defaults.items():
             number = isinstance(default, float)
             self.declare_parameter(name, default, ParameterDescriptor(
@@ -42,10 +45,10 @@ class FakeToolNode(Node):
                 type=ParameterType.PARAMETER_NOT_SET if number else ParameterType.PARAMETER_STRING
                 if isinstance(default, str) else ParameterType.PARAMETER_INTEGER))
         p = {name: self.get_parameter(name).value for name in defaults}
-        for name in ("rate", "speed", "depth", "duration"):
+        for name in ("rate", "speed", "depth", "duration", "wait_for_subscriber"):
             v = p[name]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0 or \
-                    (v == 0 and name != "duration"):
+                    (v == 0 and name in ("rate", "speed", "depth")):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
         if p["trajectory"] not in TRAJECTORIES:
             raise ValueError(f"trajectory must be one of {', '.join(TRAJECTORIES)}, "
@@ -56,6 +59,7 @@ class FakeToolNode(Node):
         self.rate = float(p["rate"])
         self.duration = float(p["duration"]) or self.trajectory.duration
         self.frame_id = p["frame_id"]
+        self.wait_for_subscriber = float(p["wait_for_subscriber"])
         self.publisher = self.create_publisher(PoseStamped, p["topic"], FAKE_TOOL_QOS)
         self.published = 0
 
@@ -64,6 +68,9 @@ class FakeToolNode(Node):
         self.get_logger().info(
             f"{self.trajectory.name} for {self.duration:.2f} s at {self.rate:g} Hz on "
             f"{self.publisher.topic_name}")
+        deadline = time.monotonic() + self.wait_for_subscriber
+        while self.publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
         period = 1.0 / self.rate
         n_total = int(self.duration * self.rate) + 1
         start = time.monotonic()

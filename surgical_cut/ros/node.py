@@ -29,11 +29,14 @@ from visualization_msgs.msg import Marker
 from msg_adapters import (DiagnosticStatus, PoseValidator, encode_diagnostics,
                           encode_marker_triangles, encode_mesh)
 from surgical_cut import SceneError, Simulation, default_scene_path, load_scene
+from surgical_cut.simulation import STAGES
 from surgical_cut.timing import summarize
 
 from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS
 
 TISSUE_RGBA = (0.86, 0.48, 0.44, 1.0)
+#: Stages of one timer callback in order: the simulation's, then the node's own.
+FRAME_STAGES = STAGES + ("encode", "publish", "frame")
 DEVICES_HELP = "'auto' (CUDA when present, else CPU), 'cpu' or 'cuda:N'"
 
 
@@ -217,7 +220,7 @@ class SurgicalCutNode(Node):
         ]
         values += [(f"poses_rejected_{reason}", str(n)) for reason, n in
                    sorted(self.poses.rejected.items())]
-        for stage, s in summarize(self._window).items():
+        for stage, s in self._summarize(self._window).items():
             values += [(f"{stage}_ms_{k[:-3]}", f"{s[k]:.3f}")
                        for k in ("median_ms", "p95_ms", "max_ms")]
         if self._window_missed:
@@ -233,6 +236,10 @@ class SurgicalCutNode(Node):
         self._window_start = now
         self._window_frames = self._window_missed = self._window_poses = 0
 
+    @staticmethod
+    def _summarize(samples) -> dict:
+        return summarize({stage: samples[stage] for stage in FRAME_STAGES if stage in samples})
+
     def timing_summary(self) -> dict:
         """The whole run: per-stage median/p95/max [ms], frame and pose counts, device."""
         duration = time.monotonic() - self._run_start
@@ -247,7 +254,7 @@ class SurgicalCutNode(Node):
             "poses_rejected": dict(self.poses.rejected),
             "triangles": int(len(self.sim.surface()[1])),
             "phyxels": self.sim.phyxel_count,
-            "stages": summarize(self._run),
+            "stages": self._summarize(self._run),
         }
 
     def write_summary(self) -> None:

@@ -1,0 +1,88 @@
+"""Shared fixtures: DDS isolation for tests that start ROS processes.
+
+Every test that spins DDS gets its own ROS_DOMAIN_ID (unique within this pytest process and
+spread by its pid across concurrent runs) and LOCALHOST discovery, for its own rclpy context
+and for the processes it starts.
+"""
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+_next = itertools.count()
+
+
+@pytest.fixture
+def domain_id():
+    return 1 + (os.getpid() * 7 + next(_next)) % 100
+
+
+@pytest.fixture
+def ros_env(domain_id):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1")
+    env.pop("ROS_STATIC_PEERS", None)
+    return env
+
+
+@pytest.fixture
+def rclpy_context(domain_id, monkeypatch):
+    """An initialised rclpy context on the test's domain; shut down afterwards."""
+    import rclpy
+    from rclpy.context import Context
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    yield context
+    context.try_shutdown()
+
+
+@pytest.fixture
+def processes():
+    """Starts ROS console modules as processes; stops what is still running at teardown."""
+    started = []
+
+    def start(module, params=(), env=None, **kwargs):
+        cmd = [sys.executable, "-m", module, "--ros-args"]
+        for name, value in dict(params).items():
+            cmd += ["-p", f"{name}:={value}"]
+        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, **kwargs)
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def _spin_until(node, done, timeout_s):
+    """Spins ``node`` until ``done()`` or the timeout; returns ``done()``."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    end = time.monotonic() + timeout_s
+    try:
+        while not done() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.remove_node(node)
+    return done()
+
+
+@pytest.fixture
+def spin_until():
+    return _spin_until

@@ -1,0 +1,145 @@
+"""Node and fake tool as separate processes over real DDS, checked by a third client."""
+
+import json
+import signal
+
+import numpy as np
+import pytest
+import trimesh
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from shape_msgs.msg import Mesh
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker
+
+from surgical_cut import default_scene_path, load_scene
+from surgical_cut.ros.qos import DIAGNOSTICS_QOS, SURFACE_QOS
+
+STARTUP_S = 90.0
+
+
+def _call(node, spin_until, client, request):
+    assert client.wait_for_service(timeout_sec=30.0)
+    future = client.call_async(request)
+    assert spin_until(node, future.done, 30.0)
+    return future.result()
+
+
+def _double(name, value):
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                     double_value=value))
+
+
+def test_fake_tool_drives_node_and_a_client_receives_the_surface(
+        rclpy_context, ros_env, processes, spin_until, tmp_path):
+    import rclpy
+
+    summary = tmp_path / "timing.json"
+    node_proc = processes("surgical_cut.ros.node", {"device": "cpu", "diagnostics_period": 0.5,
+                                                   "summary_file": summary}, env=ros_env)
+    client = rclpy.create_node("checker", context=rclpy_context)
+    got = {"surface": None, "mesh": None, "diagnostics": []}
+    client.create_subscription(Marker, "tissue/surface",
+                               lambda m: got.__setitem__("surface", m), SURFACE_QOS)
+    client.create_subscription(Mesh, "tissue/mesh", lambda m: got.__setitem__("mesh", m),
+                               SURFACE_QOS)
+    client.create_subscription(DiagnosticArray, "/diagnostics",
+                               lambda m: got["diagnostics"].append(m), DIAGNOSTICS_QOS)
+    try:
+        assert spin_until(client, lambda: got["surface"] is not None and got["mesh"] is not None
+                          or node_proc.poll() is not None, STARTUP_S), "no surface published"
+        assert node_proc.poll() is None, node_proc.stderr.read()
+
+        tool = processes("surgical_cut.ros.fake_tool", {"trajectory": "circle", "duration": 1.5,
+                                                        "rate": 1000.0}, env=ros_env)
+        assert spin_until(client, lambda: tool.poll() is not None, 60.0)
+        assert tool.returncode == 0, tool.stderr.read()
+        n_diag = len(got["diagnostics"])
+        assert spin_until(client, lambda: len(got["diagnostics"]) > n_diag, 10.0)
+
+        # the surface: a triangle list inside the scene, the mesh closed
+        bounds = load_scene(default_scene_path()).bounds
+        marker = got["surface"]
+        assert marker.type == Marker.TRIANGLE_LIST and marker.header.frame_id == "tissue"
+        points = np.array([(p.x, p.y, p.z) for p in marker.points])
+        assert len(points) > 0 and len(points) % 3 == 0
+        assert np.isfinite(points).all()
+        assert (points >= bounds[0] - 1e-6).all() and (points <= bounds[1] + 1e-6).all()
+        mesh = got["mesh"]
+        v = np.array([(p.x, p.y, p.z) for p in mesh.vertices])
+        t = np.array([list(tri.vertex_indices) for tri in mesh.triangles])
+        assert len(t) == len(points) // 3
+        np.testing.assert_allclose(v[t].reshape(-1, 3), points)
+        closed = trimesh.Trimesh(v, t, process=False)
+        assert closed.is_watertight and closed.is_winding_consistent and closed.volume > 0
+
+        # the diagnostics saw the fake tool's 1 kHz stream
+        values = [dict((kv.key, kv.value) for kv in s.values)
+                  for d in got["diagnostics"] for s in d.status]
+        assert all(v["device"] == "cpu" and v["triangles"] == str(len(t)) for v in values)
+        assert max(float(v["pose_rate_hz"]) for v in values) > 300, values
+        assert {"frame_ms_median", "frame_ms_p95", "frame_ms_max", "frame_rate_hz",
+                "phyxels"} <= set(values[-1])
+
+        # ~/reset answers, and the surface is published again (same rest shape)
+        got["surface"] = None
+        reply = _call(client, spin_until, client.create_client(Trigger, "/surgical_cut/reset"),
+                      Trigger.Request())
+        assert reply.success
+        assert spin_until(client, lambda: got["surface"] is not None, 10.0)
+
+        # parameters: a bad frame rate and a read-only one are refused with a reason
+        params = client.create_client(SetParameters, "/surgical_cut/set_parameters")
+        results = _call(client, spin_until, params, SetParameters.Request(parameters=[
+            _double("frame_rate", -5.0)])).results
+        assert not results[0].successful and "frame_rate" in results[0].reason
+        results = _call(client, spin_until, params, SetParameters.Request(parameters=[
+            _double("frame_rate", 30.0)])).results
+        assert results[0].successful
+        scene = Parameter(name="scene", value=ParameterValue(
+            type=ParameterType.PARAMETER_STRING, string_value="/tmp/other.yaml"))
+        results = _call(client, spin_until, params, SetParameters.Request(parameters=[scene])).results
+        assert not results[0].successful and "read-only" in results[0].reason
+    finally:
+        client.destroy_node()
+
+    # SIGTERM: a clean exit with the timing summary written
+    node_proc.send_signal(signal.SIGTERM)
+    assert node_proc.wait(30) == 0, node_proc.stderr.read()
+    stats = json.loads(summary.read_text())
+    assert stats["frames"] > 0 and stats["poses_accepted"] > 1000
+    assert stats["stages"]["frame"]["count"] == stats["frames"]
+    assert "Traceback" not in node_proc.stderr.read()
+
+
+@pytest.mark.parametrize("params, words", [
+    ({"frame_rate": 0.0}, "frame_rate must be a number in (0, 1000]"),
+    ({"frame_rate": "fast"}, "frame_rate must be a number"),
+    ({"device": "gpu"}, "device must be 'auto'"),
+    ({"quaternion_tolerance": -1.0}, "quaternion_tolerance"),
+    ({"scene": "/nonexistent/scene.yaml"}, "scene key 'scene'"),
+    ({"pose_topic": "bad topic"}, "Invalid topic name"),
+])
+def test_bad_parameter_stops_the_node_with_the_reason(ros_env, processes, params, words):
+    proc = processes("surgical_cut.ros.node", {"device": "cpu", **params}, env=ros_env)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert words in err and "Traceback" not in err
+
+
+def test_bad_scene_file_stops_the_node_with_the_scene_error(ros_env, processes, tmp_path):
+    bad = tmp_path / "scene.yaml"
+    bad.write_text(default_scene_path().read_text().replace("poisson_ratio: 0.45",
+                                                            "poisson_ratio: 0.7"))
+    proc = processes("surgical_cut.ros.node", {"device": "cpu", "scene": bad}, env=ros_env)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert "scene key 'material.poisson_ratio': got 0.7; allowed range is (-1.0, 0.5)" in err
+    assert "Traceback" not in err
+
+
+def test_fake_tool_refuses_an_unknown_trajectory(ros_env, processes):
+    proc = processes("surgical_cut.ros.fake_tool", {"trajectory": "zigzag"}, env=ros_env)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and "incision, circle, random" in err and "Traceback" not in err
