@@ -16,9 +16,12 @@ _BACKGROUND = np.array([0.97, 0.97, 0.97])
 
 
 def _camera(view_dir: np.ndarray) -> np.ndarray:
-    """Rows: right, up, towards the viewer; for a view from ``view_dir`` with +z up."""
+    """Rows: right, up, towards the viewer; for a view from ``view_dir`` with +z up
+    (+y up when looking straight along z)."""
     back = view_dir / np.linalg.norm(view_dir)
     right = np.cross([0.0, 0.0, 1.0], back)
+    if np.linalg.norm(right) < 1e-9:
+        right = np.cross([0.0, 1.0, 0.0], back)
     right /= np.linalg.norm(right)
     return np.stack([right, np.cross(back, right), back])
 

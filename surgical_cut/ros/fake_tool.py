@@ -4,9 +4,10 @@ Parameters (all ``--ros-args -p name:=value``): ``trajectory`` (incision, circle
 ``rate`` [Hz] (default 1000), ``speed`` [m/s] (0.02), ``depth`` [m] (0.010), ``seed`` (0),
 ``duration`` [s] (0: the trajectory's own length), ``scene`` (its tissue bounds place the
 path), ``frame_id`` ('tissue'), ``topic`` ('tool/measured_cp'), ``wait_for_subscriber`` [s]
-(10: the trajectory starts once a subscriber is matched, so that a scripted test loses no
-poses to discovery; 0 starts at once, like a real device). It exits 0 once the trajectory
-is done; poses are published on a wall-clock schedule, catching up after a stall instead
+(10: the trajectory starts once a subscriber is matched; 0 starts at once, like a real
+device), ``lead_in`` [s] (0.5: the start pose is held that long first, while the
+subscriber's side of DDS discovery completes, so a scripted test loses no moving poses).
+It exits 0 once the trajectory is done; poses are published on a wall-clock schedule, catching up after a stall instead
 of drifting.
 """
 
@@ -37,7 +38,7 @@ class FakeToolNode(Node):
         defaults = {"trajectory": "incision", "rate": 1000.0, "speed": 0.02, "depth": 0.010,
                     "seed": 0, "duration": 0.0, "scene": str(default_scene_path()),
                     "frame_id": "tissue", "topic": "tool/measured_cp",
-                    "wait_for_subscriber": 10.0}
+                    "wait_for_subscriber": 10.0, "lead_in": 0.5}
         for name, default in defaults.items():
             number = isinstance(default, float)
             self.declare_parameter(name, default, ParameterDescriptor(
@@ -45,7 +46,7 @@ class FakeToolNode(Node):
                 type=ParameterType.PARAMETER_NOT_SET if number else ParameterType.PARAMETER_STRING
                 if isinstance(default, str) else ParameterType.PARAMETER_INTEGER))
         p = {name: self.get_parameter(name).value for name in defaults}
-        for name in ("rate", "speed", "depth", "duration", "wait_for_subscriber"):
+        for name in ("rate", "speed", "depth", "duration", "wait_for_subscriber", "lead_in"):
             v = p[name]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0 or \
                     (v == 0 and name in ("rate", "speed", "depth")):
@@ -60,6 +61,7 @@ class FakeToolNode(Node):
         self.duration = float(p["duration"]) or self.trajectory.duration
         self.frame_id = p["frame_id"]
         self.wait_for_subscriber = float(p["wait_for_subscriber"])
+        self.lead_in = float(p["lead_in"])
         self.publisher = self.create_publisher(PoseStamped, p["topic"], FAKE_TOOL_QOS)
         self.published = 0
 
@@ -72,13 +74,15 @@ class FakeToolNode(Node):
         while self.publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
         period = 1.0 / self.rate
-        n_total = int(self.duration * self.rate) + 1
+        n_lead = int(self.lead_in * self.rate)
+        n_total = n_lead + int(self.duration * self.rate) + 1
         start = time.monotonic()
         msg = PoseStamped()
         msg.header.frame_id = self.frame_id
         while self.published < n_total and rclpy.ok(context=self.context):
             due = min(n_total, int((time.monotonic() - start) / period) + 1)
-            positions, quats = self.trajectory.pose(np.arange(self.published, due) * period)
+            k = np.arange(self.published, due)
+            positions, quats = self.trajectory.pose(np.maximum(k - n_lead, 0) * period)
             for pos, quat in zip(positions.tolist(), quats.tolist()):
                 msg.header.stamp = self.get_clock().now().to_msg()
                 o, q = msg.pose.position, msg.pose.orientation

@@ -1,0 +1,39 @@
+"""The main job end to end: node and fake tool processes, PNG and timing summary written."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+from PIL import Image
+
+from surgical_cut import default_scene_path
+
+
+def _demo(args, env, timeout=240):
+    return subprocess.run([sys.executable, "-m", "surgical_cut.ros.main_job", *args], env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_main_job_writes_picture_and_timing(ros_env, tmp_path):
+    out = tmp_path / "demo"
+    run = _demo(["--out", str(out), "--duration", "1.0", "--trajectory", "random"], ros_env)
+    assert run.returncode == 0, run.stderr
+    assert str(out / "surface.png") in run.stdout
+    image = np.asarray(Image.open(out / "surface.png").convert("RGB"))
+    assert image.shape[2] == 3 and (image != image[0, 0]).any(axis=2).mean() > 0.2
+    summary = json.loads((out / "timing.json").read_text())
+    assert summary["device"] == "cpu" and summary["frames"] > 30
+    assert summary["poses_accepted"] > 1300, summary  # 0.5 s lead-in + 1 s at 1 kHz
+    assert {"frame", "poses"} <= set(summary["stages"])
+    assert "median ms" in (out / "timing.txt").read_text()
+    assert "Traceback" not in run.stderr
+
+
+def test_main_job_reports_a_bad_scene_without_traceback(ros_env, tmp_path):
+    bad = tmp_path / "scene.yaml"
+    bad.write_text(default_scene_path().read_text().replace("density: 1050.0", "density: -1"))
+    run = _demo(["--scene", str(bad), "--out", str(tmp_path / "o")], ros_env, timeout=60)
+    assert run.returncode == 2
+    assert "scene key 'material.density': got -1" in run.stderr
+    assert "Traceback" not in run.stderr

@@ -1,0 +1,81 @@
+"""Scripted trajectories: where they go, how fast, and that they enter and leave the tissue."""
+
+import numpy as np
+import pytest
+
+from surgical_cut import default_scene_path, load_scene
+from surgical_cut.trajectories import TRAJECTORIES, make_trajectory
+
+BOUNDS = load_scene(default_scene_path()).bounds
+
+
+def _inside(p):
+    return np.all((p > BOUNDS[0]) & (p < BOUNDS[1]), axis=1)
+
+
+def _samples(traj, n=4001):
+    t = np.linspace(0, traj.duration, n)
+    return t, *traj.pose(t)
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_starts_and_ends_outside_and_cuts_inside(name):
+    traj = make_trajectory(name, BOUNDS)
+    _, pos, quat = _samples(traj)
+    assert not _inside(pos[:1]).any() and not _inside(pos[-1:]).any()
+    assert _inside(pos).any()
+    np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-12)
+
+
+def test_incision_is_straight_at_depth_and_constant_speed():
+    traj = make_trajectory("incision", BOUNDS, speed=0.02, depth=0.010)
+    t, pos, _ = _samples(traj)
+    np.testing.assert_allclose(pos[:, 2], BOUNDS[1, 2] - 0.010)
+    np.testing.assert_allclose(pos[:, 0], 0.5 * BOUNDS.sum(axis=0)[0])
+    speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) / np.diff(t)
+    np.testing.assert_allclose(speed, 0.02, rtol=1e-9)
+    # crosses the whole width, 5 mm beyond each side
+    assert traj.duration == pytest.approx((0.040 + 0.010) / 0.02)
+
+
+def test_circle_plunges_below_the_block_and_turns_once():
+    traj = make_trajectory("circle", BOUNDS, speed=0.02)
+    t, pos, _ = _samples(traj, 20001)
+    low = pos[:, 2] < BOUNDS[0, 2]
+    assert low.any()  # the blade tip goes through the bottom: a through-cut
+    r = np.linalg.norm(pos[low, :2], axis=1)
+    np.testing.assert_allclose(r, 0.3 * 0.040, rtol=1e-9)
+    angle = np.unwrap(np.arctan2(pos[low, 1], pos[low, 0]))
+    assert angle[-1] - angle[0] == pytest.approx(2 * np.pi, abs=1e-3)
+
+
+def test_random_is_seeded_smooth_and_within_depth():
+    a = make_trajectory("random", BOUNDS, seed=3, depth=0.008)
+    b = make_trajectory("random", BOUNDS, seed=3, depth=0.008)
+    c = make_trajectory("random", BOUNDS, seed=4, depth=0.008)
+    t, pa, qa = _samples(a)
+    _, pb, qb = _samples(b)
+    _, pc, _ = _samples(c)
+    np.testing.assert_array_equal(pa, pb)
+    np.testing.assert_array_equal(qa, qb)
+    assert not np.allclose(pa, pc)
+    assert pa[:, 2].min() >= BOUNDS[1, 2] - 0.008 - 1e-12
+    assert (np.abs(pa[:, :2]) <= 0.4 * (BOUNDS[1, :2] - BOUNDS[0, :2]) + 1e-12).all()
+    accel = np.diff(pa, 2, axis=0) / np.diff(t)[0] ** 2
+    assert np.abs(accel).max() < 1.0  # [m/s^2]: smooth, no jumps
+
+
+def test_time_is_clamped_to_the_path():
+    traj = make_trajectory("incision", BOUNDS)
+    np.testing.assert_array_equal(traj.pose(-1.0)[0], traj.pose(0.0)[0])
+    np.testing.assert_array_equal(traj.pose(traj.duration + 5)[0], traj.pose(traj.duration)[0])
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    ({"name": "zigzag"}, "unknown trajectory"),
+    ({"name": "incision", "speed": 0.0}, "speed and depth"),
+    ({"name": "circle", "depth": -0.01}, "speed and depth"),
+])
+def test_bad_arguments_are_refused(kwargs, words):
+    with pytest.raises(ValueError, match=words):
+        make_trajectory(bounds=BOUNDS, **kwargs)
