@@ -48,8 +48,8 @@ def processes():
     """Starts ROS console modules as processes; stops what is still running at teardown."""
     started = []
 
-    def start(module, params=(), env=None, **kwargs):
-        cmd = [sys.executable, "-m", module, "--ros-args"]
+    def start(module, params=(), env=None, ros_args=(), **kwargs):
+        cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
         for name, value in dict(params).items():
             cmd += ["-p", f"{name}:={value}"]
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -143,3 +143,27 @@ def test_fake_tool_refuses_an_unknown_trajectory(ros_env, processes):
     proc = processes("surgical_cut.ros.fake_tool", {"trajectory": "zigzag"}, env=ros_env)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2 and "incision, circle, random" in err and "Traceback" not in err
+
+
+def test_parameter_file_configures_the_node(rclpy_context, ros_env, processes, spin_until,
+                                            tmp_path):
+    import rclpy
+    import yaml
+
+    config = yaml.safe_load((default_scene_path().parent / "node.yaml").read_text())
+    config["surgical_cut"]["ros__parameters"].update(
+        {"device": "cpu", "frame_rate": 30, "summary_file": str(tmp_path / "t.json")})
+    params = tmp_path / "node.yaml"
+    params.write_text(yaml.safe_dump(config))
+    proc = processes("surgical_cut.ros.node", env=ros_env, ros_args=["--params-file", params])
+    client = rclpy.create_node("checker", context=rclpy_context)
+    got = []
+    client.create_subscription(Mesh, "tissue/mesh", got.append, SURFACE_QOS)
+    try:
+        assert spin_until(client, lambda: got or proc.poll() is not None, STARTUP_S)
+    finally:
+        client.destroy_node()
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(30) == 0, proc.stderr.read()
+    stats = json.loads((tmp_path / "t.json").read_text())
+    assert stats["frame_rate_target_hz"] == 30.0 and stats["device"] == "cpu"

@@ -1,0 +1,1 @@
+"""Benchmarks (not tests): each module writes its table into docs/."""

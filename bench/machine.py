@@ -1,0 +1,28 @@
+"""What machine a benchmark ran on, for the tables it writes."""
+
+from __future__ import annotations
+
+import os
+import platform
+
+
+def describe() -> str:
+    """CPU model and core count (and the GPU when Warp sees one), one line."""
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next(line.split(":", 1)[1].strip() for line in f
+                         if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    text = f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    try:
+        import warp as wp
+
+        wp.config.log_level = wp.LOG_WARNING
+        wp.init()
+        if wp.is_cuda_available():
+            text += f", GPU {wp.get_device('cuda:0').name}"
+    except ImportError:
+        pass
+    return text
