@@ -24,7 +24,9 @@ def test_main_job_writes_picture_and_timing(ros_env, tmp_path):
     assert image.shape[2] == 3 and (image != image[0, 0]).any(axis=2).mean() > 0.2
     summary = json.loads((out / "timing.json").read_text())
     assert summary["device"] == "cpu" and summary["frames"] > 30
-    assert summary["poses_accepted"] > 1300, summary  # 0.5 s lead-in + 1 s at 1 kHz
+    # 1 s of motion at 1 kHz: every moving pose arrives (DDS discovery may eat into the
+    # 1 s lead-in at the start pose)
+    assert summary["poses_accepted"] >= 1001, summary
     assert {"frame", "poses"} <= set(summary["stages"])
     assert "median ms" in (out / "timing.txt").read_text()
     assert "Traceback" not in run.stderr

@@ -5,7 +5,7 @@ Parameters (all ``--ros-args -p name:=value``): ``trajectory`` (incision, circle
 ``duration`` [s] (0: the trajectory's own length), ``scene`` (its tissue bounds place the
 path), ``frame_id`` ('tissue'), ``topic`` ('tool/measured_cp'), ``wait_for_subscriber`` [s]
 (10: the trajectory starts once a subscriber is matched; 0 starts at once, like a real
-device), ``lead_in`` [s] (0.5: the start pose is held that long first, while the
+device), ``lead_in`` [s] (1.0: the start pose is held that long first, while the
 subscriber's side of DDS discovery completes, so a scripted test loses no moving poses).
 It exits 0 once the trajectory is done; poses are published on a wall-clock schedule, catching up after a stall instead
 of drifting.
@@ -38,7 +38,7 @@ class FakeToolNode(Node):
         defaults = {"trajectory": "incision", "rate": 1000.0, "speed": 0.02, "depth": 0.010,
                     "seed": 0, "duration": 0.0, "scene": str(default_scene_path()),
                     "frame_id": "tissue", "topic": "tool/measured_cp",
-                    "wait_for_subscriber": 10.0, "lead_in": 0.5}
+                    "wait_for_subscriber": 10.0, "lead_in": 1.0}
         for name, default in defaults.items():
             number = isinstance(default, float)
             self.declare_parameter(name, default, ParameterDescriptor(
