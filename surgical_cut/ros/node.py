@@ -204,9 +204,9 @@ class SurgicalCutNode(Node):
 
     # -- diagnostics -------------------------------------------------------------------------
 
-    def _publish_diagnostics(self) -> None:
-        now = time.monotonic()
-        elapsed = max(now - self._window_start, 1e-9)
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """The status of the frames since the last diagnostics; WARN when any missed its budget."""
+        elapsed = max(time.monotonic() - self._window_start, 1e-9)
         budget_ms = 1e3 / self.frame_rate
         values = [
             ("device", self.sim.device),
@@ -228,12 +228,14 @@ class SurgicalCutNode(Node):
                                  f"the {budget_ms:.1f} ms budget")
         else:
             level, message = 0, f"{self._window_frames} frames within the {budget_ms:.1f} ms budget"
-        status = DiagnosticStatus(level, f"{self.get_name()}: simulation", message,
-                                  self.sim.device, tuple(values))
+        return DiagnosticStatus(level, f"{self.get_name()}: simulation", message,
+                                self.sim.device, tuple(values))
+
+    def _publish_diagnostics(self) -> None:
         self.diag_pub.publish(encode_diagnostics(
-            [status], stamp_ns=self.get_clock().now().nanoseconds))
+            [self.diagnostic_status()], stamp_ns=self.get_clock().now().nanoseconds))
         self._window.clear()
-        self._window_start = now
+        self._window_start = time.monotonic()
         self._window_frames = self._window_missed = self._window_poses = 0
 
     @staticmethod

@@ -1,0 +1,59 @@
+"""The node's diagnostics, in process: counts, stage timings, WARN on missed budgets."""
+
+import time
+
+import pytest
+from geometry_msgs.msg import PoseStamped
+
+from surgical_cut.ros.node import SurgicalCutNode
+
+
+@pytest.fixture
+def node(rclpy_context):
+    from rclpy.parameter import Parameter
+
+    n = SurgicalCutNode(context=rclpy_context,
+                        parameter_overrides=[Parameter("device", value="cpu")])
+    yield n
+    n.destroy_node()
+
+
+def _pose(x, qw=1.0):
+    m = PoseStamped()
+    m.pose.position.x = x
+    m.pose.orientation.w = qw
+    return m
+
+
+def test_status_counts_poses_and_reports_stages(node):
+    for k in range(5):
+        node._on_pose(_pose(0.001 * k))
+    node._on_pose(_pose(0.0, qw=float("nan")))
+    node._on_pose(_pose(0.0, qw=3.0))
+    node._on_frame()
+    node._on_frame()
+    status = node.diagnostic_status()
+    values = dict(status.values)
+    assert status.level == 0 and status.hardware_id == "cpu"
+    assert values["poses_accepted"] == "5"
+    assert values["poses_rejected_non_finite"] == "1"
+    assert values["poses_rejected_non_unit_quaternion"] == "1"
+    assert values["triangles"] == "4400"
+    assert {"frame_ms_median", "poses_ms_p95", "encode_ms_max", "publish_ms_median"} <= set(values)
+
+
+def test_frames_over_budget_raise_a_warning(node, monkeypatch):
+    step = node.sim.step
+
+    def slow_step(dt):
+        time.sleep(1.5 / node.frame_rate)
+        return step(dt)
+
+    monkeypatch.setattr(node.sim, "step", slow_step)
+    node._on_frame()
+    node._on_frame()
+    status = node.diagnostic_status()
+    assert status.level == 1
+    assert status.message.startswith("2 of 2 frames over the 16.7 ms budget")
+    node._publish_diagnostics()  # a new window starts clean
+    assert node.diagnostic_status().level == 0
