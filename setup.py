@@ -33,6 +33,8 @@ setup(
             "pytest",
             "pytest-timeout",
             "hypothesis",
+            "scipy",
+            "manifold3d",
         ],
     },
     zip_safe=True,

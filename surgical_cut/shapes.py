@@ -13,14 +13,19 @@ from .scene import BoxShape, CylinderShape, MeshShape, Scene, SphereShape
 __all__ = ["shape_surface"]
 
 
-def shape_surface(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+def shape_surface(scene: Scene, edge_length: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Surface of the scene's tissue at rest, in the tissue frame.
+
+    Args:
+        edge_length: target edge length [m] of the primitives' triangulation (default: the
+            scene's grid cell); mesh files are used as they are.
 
     Returns:
         vertices [m], (V, 3) float64; triangles (T, 3) int32, counter-clockwise seen from
         outside; every edge is shared by exactly two triangles.
     """
-    shape, cell = scene.shape, scene.resolution.grid_cell
+    shape = scene.shape
+    cell = scene.resolution.grid_cell if edge_length is None else edge_length
     if isinstance(shape, BoxShape):
         v, t = _box(np.asarray(shape.size), cell)
     elif isinstance(shape, SphereShape):

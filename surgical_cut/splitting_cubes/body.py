@@ -1,0 +1,213 @@
+"""A body held by splitting cubes: the initial surface as one big cut (§8), then any cuts.
+
+Kernels (inside labels, grid-edge crossings, interpolation) run on the Warp device; the
+table look-up and vertex placement run vectorised in numpy on the host.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .grid import SparseGrid
+from .kernels import intersect_grid_edges, interpolate_surface_vertices, label_inside_points
+from .placement import DEFAULT_ALPHA
+from .surface import Surface, extract_surface
+
+__all__ = ["SplittingCubes", "CutStats"]
+
+T_MIN = 1e-3  # crossings are kept this far (in edges) from the nodes
+_PAD = 2  # cells of empty grid around the body
+# Cut triangles are moved by this tiny offset [cells] before they meet the grid: a symbolic
+# perturbation, so a cut exactly through nodes, along edges or on a grid plane falls on one
+# definite side of them (its direction is in no grid plane or common cut plane).
+_NUDGE = 1e-5 * np.array([0.5773503, 0.7071068, 0.9128709]) / 1.2749
+
+
+@dataclass
+class CutStats:
+    """What one ``cut`` did: grid edges newly cut, hit again (kept, §6: a cut edge holds one
+    crossing), or outside the body (ignored); cells of the new surface; pinched centres."""
+
+    new_edges: int = 0
+    already_cut: int = 0
+    outside: int = 0
+    cells: int = 0
+    nonmanifold_centres: int = 0
+
+
+class SplittingCubes:
+    """The splitting-cubes surface of a closed body.
+
+    Args:
+        vertices, triangles: the body's closed, outward surface [m], (V, 3) and (T, 3).
+        cell: grid cell size [m].
+        device: Warp device for the kernels.
+        alpha: sharp-angle threshold [rad] of vertex placement.
+    """
+
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, cell: float,
+                 device: str = "cpu", alpha: float = DEFAULT_ALPHA):
+        self.device = device
+        self.alpha = alpha
+        v = np.asarray(vertices, np.float64)
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        # half a cell off the bounds: the faces of an aligned box fall mid-edge
+        origin = lo - (_PAD + 0.5) * cell
+        dims = np.ceil((hi - origin) / cell).astype(np.int64) + _PAD + 1
+        self.grid = SparseGrid(origin, cell, dims)
+        self._shape = wp.Mesh(points=wp.array(v, dtype=wp.vec3, device=device),
+                              indices=wp.array(np.asarray(triangles, np.int32).ravel(),
+                                               dtype=wp.int32, device=device),
+                              support_winding_number=True)
+        self._insert_shape()
+        self.cuts: list[np.ndarray] = []
+        self._refresh()
+
+    # -- construction ------------------------------------------------------------------------
+
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """Whether rest-space points [m] (N, 3) are inside the body's initial surface."""
+        points = np.asarray(points, np.float64).reshape(-1, 3)
+        if len(points) == 0:
+            return np.zeros(0, bool)
+        out = wp.zeros(len(points), dtype=wp.int32, device=self.device)
+        wp.launch(label_inside_points, dim=len(points),
+                  inputs=[self._shape.id, wp.array(points, dtype=wp.vec3, device=self.device)],
+                  outputs=[out], device=self.device)
+        return out.numpy().astype(bool)
+
+    def _crossings(self, mesh: wp.Mesh, low_keys: np.ndarray, axes: np.ndarray):
+        t = wp.zeros(len(low_keys), dtype=float, device=self.device)
+        n = wp.zeros(len(low_keys), dtype=wp.vec3, device=self.device)
+        wp.launch(intersect_grid_edges, dim=len(low_keys),
+                  inputs=[mesh.id, wp.array(self.grid.position(low_keys), dtype=wp.vec3,
+                                            device=self.device),
+                          wp.array(axes.astype(np.int32), dtype=wp.int32, device=self.device),
+                          self.grid.cell],
+                  outputs=[t, n], device=self.device)
+        return t.numpy(), n.numpy()
+
+    def _insert_shape(self) -> None:
+        g = self.grid
+        all_keys = np.arange(int(np.prod(g.dims)), dtype=np.int64)
+        inside = self.inside(g.position(all_keys)).reshape(g.dims[::-1]).transpose(2, 1, 0)
+        lows, axes = [], []
+        for a in range(3):
+            step = [0, 0, 0]
+            step[a] = 1
+            lo = inside[:g.dims[0] - step[0], :g.dims[1] - step[1], :g.dims[2] - step[2]]
+            hi = inside[step[0]:, step[1]:, step[2]:]
+            ijk = np.argwhere(lo != hi)
+            lows.append(g.key(ijk))
+            axes.append(np.full(len(ijk), a, np.int32))
+        low, axis = np.concatenate(lows), np.concatenate(axes)
+        t, n = self._crossings(self._shape, low, axis)
+        alive_low = inside.ravel(order="F")[low]
+        alive_high = inside.ravel(order="F")[low + g.strides[axis]]
+        miss = t < 0  # the labels say it crosses; round-off hid the hit: take the middle
+        t[miss] = 0.5
+        n[miss] = 0.0
+        n[miss, axis[miss]] = np.where(alive_low[miss], 1.0, -1.0)
+        g.add_cut_edges(low, axis, np.clip(t, T_MIN, 1 - T_MIN), n, alive_low, alive_high)
+
+    # -- cutting -----------------------------------------------------------------------------
+
+    def cut(self, triangles: np.ndarray) -> CutStats:
+        """Inserts cut triangles given in rest space [m], (K, 3, 3)."""
+        tri = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
+        if not np.isfinite(tri).all():
+            raise ValueError("cut triangles contain non-finite coordinates")
+        area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        tri = tri[area2 > 1e-12 * self.grid.cell ** 2]
+        stats = CutStats()
+        if len(tri):
+            self._cut(tri + _NUDGE * self.grid.cell, stats)
+            self.cuts.append(tri)
+        self._refresh()
+        stats.cells = self._surface.cells
+        stats.nonmanifold_centres = self._surface.nonmanifold_centres
+        return stats
+
+    def _cut(self, tri: np.ndarray, stats: CutStats) -> None:
+        g = self.grid
+        lo = np.floor((tri.min(axis=1) - g.origin) / g.cell).astype(np.int64)
+        hi = np.ceil((tri.max(axis=1) - g.origin) / g.cell).astype(np.int64)
+        lo, hi = np.clip(lo, 0, g.dims - 1), np.clip(hi, 0, g.dims - 1)
+        boxes = []
+        for a, b in zip(lo, hi):
+            ranges = [np.arange(a[k], b[k] + 1) for k in range(3)]
+            boxes.append(g.key(np.stack(np.meshgrid(*ranges, indexing="ij"), -1).reshape(-1, 3)))
+        nodes = np.unique(np.concatenate(boxes))
+        ijk = g.ijk(nodes)
+        low = np.concatenate([nodes[ijk[:, a] < g.dims[a] - 1] for a in range(3)])
+        axis = np.concatenate([np.full(int((ijk[:, a] < g.dims[a] - 1).sum()), a, np.int32)
+                               for a in range(3)])
+        mesh = wp.Mesh(points=wp.array(tri.reshape(-1, 3), dtype=wp.vec3, device=self.device),
+                       indices=wp.array(np.arange(3 * len(tri), dtype=np.int32), dtype=wp.int32,
+                                        device=self.device))
+        t, n = self._crossings(mesh, low, axis)
+        hit = t >= 0
+        low, axis, t, n = low[hit], axis[hit], t[hit], n[hit]
+        again = g.is_cut(low, axis)
+        stats.already_cut = int(again.sum())
+        low, axis, t, n = low[~again], axis[~again], t[~again], n[~again]
+        high = low + g.strides[axis]
+        alive = np.zeros((len(low), 2), bool)
+        for col, keys in enumerate((low, high)):
+            idx = g.lookup(keys)
+            known = idx >= 0
+            alive[known, col] = g.alive[idx[known]]
+            alive[~known, col] = self.inside(g.position(keys[~known]))
+        both = alive.all(axis=1)  # an edge to an outside node is cut by the surface already
+        stats.outside = int((~both).sum())
+        stats.new_edges = int(both.sum())
+        g.add_cut_edges(low[both], axis[both], np.clip(t[both], T_MIN, 1 - T_MIN), n[both],
+                        alive[both, 0], alive[both, 1])
+
+    # -- the surface -------------------------------------------------------------------------
+
+    def _refresh(self) -> None:
+        self._surface = extract_surface(self.grid, self.alpha)
+        self._deformed = self._surface.vertices.astype(np.float32)
+
+    @property
+    def rest_surface(self) -> Surface:
+        return self._surface
+
+    def surface(self) -> tuple[np.ndarray, np.ndarray]:
+        """Current vertices [m] (V, 3) float32 and outward triangles (T, 3) int32."""
+        return self._deformed, self._surface.triangles
+
+    def node_positions(self) -> np.ndarray:
+        """Rest positions [m] (D, 3) of the grid nodes the surface depends on."""
+        return self.grid.position(self._surface.nodes)
+
+    def deform(self, node_u: np.ndarray, node_grad: np.ndarray | None = None) -> np.ndarray:
+        """Moves the surface with node displacements.
+
+        Args:
+            node_u: displacement [m] of each node of ``node_positions()``, (D, 3).
+            node_grad: displacement gradients (D, 3, 3) [-]; zero if omitted.
+
+        Returns:
+            deformed vertices [m], (V, 3) float32 (also what ``surface()`` returns next).
+        """
+        s = self._surface
+        d = self.device
+        if len(s.vertices) == 0:
+            return self._deformed
+        grad = np.zeros((len(s.nodes), 3, 3)) if node_grad is None else node_grad
+        out = wp.zeros(len(s.vertices), dtype=wp.vec3, device=d)
+        wp.launch(interpolate_surface_vertices, dim=len(s.vertices),
+                  inputs=[wp.array(s.vertices, dtype=wp.vec3, device=d),
+                          wp.array(s.dependence, dtype=wp.int32, device=d),
+                          wp.array(s.weights, dtype=float, device=d),
+                          wp.array(self.node_positions(), dtype=wp.vec3, device=d),
+                          wp.array(np.asarray(node_u), dtype=wp.vec3, device=d),
+                          wp.array(np.asarray(grad), dtype=wp.mat33, device=d)],
+                  outputs=[out], device=d)
+        self._deformed = out.numpy()
+        return self._deformed
