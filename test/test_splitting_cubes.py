@@ -1,0 +1,262 @@
+"""The splitting-cubes surface: initial shapes, cuts, the cases where such methods fail,
+random cut sequences and the deformation hook. A surface is checked with trimesh."""
+
+import copy
+
+import numpy as np
+import pytest
+import trimesh
+import yaml
+
+from surgical_cut import default_scene_path, load_scene
+from surgical_cut.cutting import cylinder_triangles, plane_triangles
+from surgical_cut.shapes import shape_surface
+from surgical_cut.splitting_cubes.body import SplittingCubes
+
+BASE = yaml.safe_load(default_scene_path().read_text())
+BLOCK = 0.06 * 0.04 * 0.02
+
+
+def _body(shape=None, cell=0.002, edge=None):
+    d = copy.deepcopy(BASE)
+    if shape:
+        d["tissue"]["shape"] = shape
+        d["fixed_region"] = {"type": "none"}
+    d["resolution"]["grid_cell"] = cell
+    d["resolution"]["phyxel_spacing"] = cell
+    scene = load_scene(d)
+    v, t = shape_surface(scene, edge_length=edge)
+    return SplittingCubes(v, t, cell, device="cpu")
+
+
+def pieces(body):
+    """Checks the whole surface and returns its pieces (closed, outward, non-degenerate).
+
+    A cut that ends inside the body on every side leaves a slit: its two walls make a closed
+    surface of its own that encloses no volume (the walls coincide at rest). Such envelopes
+    are checked to be closed and are not counted as pieces of material.
+    """
+    v, t = body.surface()
+    assert np.isfinite(v).all()
+    mesh = trimesh.Trimesh(v.astype(np.float64), t, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    assert mesh.area_faces.min() > 1e-8 * body.grid.cell ** 2
+    parts = []
+    for p in mesh.split(only_watertight=False):
+        assert p.is_watertight and p.is_winding_consistent
+        if abs(p.volume) > 1e-9 * body.grid.cell ** 3:
+            assert p.volume > 0
+            parts.append(p)
+    return parts
+
+
+@pytest.fixture(scope="module")
+def block():
+    return _body()
+
+
+def test_block_surface_is_the_box(block):
+    (part,) = pieces(block)
+    assert part.volume == pytest.approx(BLOCK, rel=1e-5)
+    np.testing.assert_allclose(part.bounds, [[-0.03, -0.02, -0.01], [0.03, 0.02, 0.01]],
+                               atol=1e-7)  # the sharp edges and corners are kept
+    assert len(block.surface()[1]) == 17600 and block.rest_surface.cells == 2202  # regression
+
+
+@pytest.mark.parametrize("shape, volume", [
+    ({"type": "sphere", "radius": 0.012}, 4 / 3 * np.pi * 0.012 ** 3),
+    ({"type": "cylinder", "radius": 0.01, "height": 0.016}, np.pi * 0.01 ** 2 * 0.016),
+])
+def test_primitive_surfaces_are_closed_with_their_volume(shape, volume):
+    (part,) = pieces(_body(shape, edge=0.0005))
+    assert part.volume == pytest.approx(volume, rel=0.02)
+
+
+def test_mesh_file_shape(tmp_path):
+    torus = trimesh.creation.torus(major_radius=12.0, minor_radius=5.0)  # [mm]
+    torus.export(tmp_path / "torus.stl")
+    d = copy.deepcopy(BASE)
+    d["tissue"]["shape"] = {"type": "mesh", "path": str(tmp_path / "torus.stl"), "scale": 0.001}
+    d["fixed_region"] = {"type": "none"}
+    scene = load_scene(d)
+    (part,) = pieces(SplittingCubes(*shape_surface(scene), 0.002))
+    assert part.volume == pytest.approx(torus.volume * 1e-9, rel=0.05)
+    assert part.euler_number == 0  # the hole survives: genus 1
+
+
+def test_planar_through_cut_gives_two_closed_pieces():
+    body = _body()
+    stats = body.cut(plane_triangles([0.0031, 0, 0], [1, 0.05, 0.1], 0.1))
+    parts = sorted(pieces(body), key=lambda p: p.centroid[0])
+    assert len(parts) == 2 and stats.new_edges > 0
+    assert sum(p.volume for p in parts) == pytest.approx(BLOCK, rel=1e-4)
+    assert parts[0].volume == pytest.approx(0.0331 * 0.04 * 0.02, rel=0.02)
+
+
+def test_cylinder_cut_out_of_the_block_fig_9():
+    body = _body()
+    body.cut(cylinder_triangles((0.0, 0.0), 0.012, -0.03, 0.03))
+    parts = sorted(pieces(body), key=lambda p: p.volume)
+    assert len(parts) == 2
+    assert parts[0].volume == pytest.approx(np.pi * 0.012 ** 2 * 0.02, rel=0.02)
+    # where a cell holds the cut and the block's top, the two walls' centre vertices differ
+    assert sum(p.volume for p in parts) == pytest.approx(BLOCK, rel=1e-3)
+
+
+# -- where such methods fail ------------------------------------------------------------------
+
+def _grid_plane(body, axis, k, offset=0.0):
+    point = body.grid.origin.copy()
+    point[axis] += k * body.grid.cell + offset
+    return plane_triangles(point, np.eye(3)[axis], 0.1)
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e-6, -1e-6, 1e-9])
+def test_cut_on_or_within_1e6_of_a_grid_plane(offset):
+    """Barycentric 0 or 1: the plane runs through grid nodes and along grid edges."""
+    body = _body()
+    body.cut(_grid_plane(body, 0, 17, offset))
+    assert len(pieces(body)) == 2
+
+
+def test_cut_along_grid_edges_at_an_angle():
+    """A plane containing a row of grid edges (along x), tilted about that row."""
+    body = _body()
+    g = body.grid
+    point = g.origin + g.cell * np.array([0, 12, 7])
+    body.cut(plane_triangles(point, [0, 1, 1], 0.1))
+    assert len(pieces(body)) == 2
+
+
+def test_sliver_between_two_cuts_a_tenth_of_a_cell_apart():
+    body = _body()
+    first = body.cut(plane_triangles([0.0011, 0, 0], [1, 0, 0.001], 0.1))
+    second = body.cut(plane_triangles([0.0013, 0, 0], [1, 0, 0.001], 0.1))
+    parts = pieces(body)
+    # the sliver holds no grid node: a cut edge keeps one crossing (the first), and the
+    # second cut is reported as hitting edges already cut
+    assert len(parts) == 2 and second.new_edges == 0
+    assert second.already_cut == first.new_edges
+
+
+@pytest.mark.parametrize("dz", [0.0, 1e-7, 0.0005])
+def test_cut_touching_the_top_without_entering(block, dz):
+    body = _body()
+    before = body.surface()[1].copy()
+    stats = body.cut(plane_triangles([0.0, 0.0, 0.01 + dz], [0, 0, 1], 0.01))
+    assert stats.new_edges == 0
+    np.testing.assert_array_equal(body.surface()[1], before)
+    pieces(body)
+
+
+def test_many_cuts_through_one_cell_stay_bounded():
+    body = _body()
+    rng = np.random.default_rng(7)
+    center = body.grid.origin + body.grid.cell * np.array([17.5, 12.5, 6.5])
+    counts = []
+    for _ in range(40):
+        tri = center + rng.uniform(-0.6, 0.6, size=(1, 3, 3)) * body.grid.cell
+        body.cut(tri)
+        counts.append(len(body.surface()[1]))
+    pieces(body)
+    # 8 corners x 3 cut edges x 2 triangles per cell at most, in the 27 cells around it
+    assert counts[-1] - 17600 <= 27 * 48
+
+
+def test_non_manifold_centre_of_fig_4_is_reported_and_the_mesh_stays_closed():
+    """Two short partial cuts across diagonally opposite x-edges of one interior cell."""
+    body = _body()
+    g = body.grid
+    cell = np.array([17, 12, 6])
+    for dy, dz in ((0, 0), (1, 1)):
+        c = g.origin + g.cell * (cell + [0.5, dy, dz])
+        small = 0.2 * g.cell
+        body.cut(np.array([[c + [0, -small, -small], c + [0, small, -small], c + [0, 0, small]]]))
+    assert body.rest_surface.nonmanifold_centres >= 1
+    pieces(body)
+
+
+def test_cut_that_ends_inside_the_body_leaves_one_piece():
+    body = _body()
+    stats = body.cut(plane_triangles([0.0, 0.0, 0.01], [1, 0, 0], 0.008))  # 8 mm deep
+    assert stats.new_edges > 0
+    (part,) = pieces(body)
+    assert part.volume == pytest.approx(BLOCK, rel=1e-4)  # a slit, no material removed
+
+
+def test_cutting_the_same_region_again_adds_nothing():
+    body = _body()
+    cut = plane_triangles([0.0, 0.0, 0.0], [1, 0.3, 0.2], 0.1)
+    body.cut(cut)
+    n = len(body.surface()[1])
+    again = body.cut(cut)
+    assert again.new_edges == 0 and again.already_cut > 0 and len(body.surface()[1]) == n
+
+
+def test_bad_cut_input():
+    body = _body()
+    with pytest.raises(ValueError, match="non-finite"):
+        body.cut(np.full((1, 3, 3), np.nan))
+    degenerate = np.zeros((1, 3, 3))
+    assert body.cut(degenerate).new_edges == 0
+
+
+# -- seeded random cut sequences --------------------------------------------------------------
+
+def _small_body():
+    return _body({"type": "box", "size": [0.02, 0.016, 0.012]}, cell=0.002)
+
+
+@pytest.mark.parametrize("chunk", range(10))
+def test_random_cut_sequences_stay_closed(chunk):
+    """500 sequences in all (50 per chunk), each of 1-4 random planar or triangle cuts."""
+    rng = np.random.default_rng(1000 + chunk)
+    for _ in range(50):
+        body = _small_body()
+        for _ in range(rng.integers(1, 5)):
+            if rng.random() < 0.5:
+                cut = plane_triangles(rng.uniform(-0.008, 0.008, 3), rng.normal(size=3),
+                                      rng.uniform(0.003, 0.03))
+            else:
+                cut = rng.uniform(-0.012, 0.012, size=(rng.integers(1, 4), 3, 3))
+            body.cut(cut)
+        pieces(body)
+
+
+# -- the deformation hook ---------------------------------------------------------------------
+
+def _rotation(axis, angle):
+    k = np.asarray(axis, float) / np.linalg.norm(axis)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
+
+
+def test_rigid_motion_moves_the_cut_surface_rigidly():
+    body = _body()
+    body.cut(cylinder_triangles((0.005, 0.0), 0.008, -0.03, 0.03))
+    rest, _ = body.surface()
+    rest = rest.astype(np.float64).copy()
+    r, c, shift = _rotation([1, 2, 3], 0.7), np.array([0.01, 0, 0]), np.array([0.0, 0.02, -0.01])
+    x = body.node_positions()
+    u = (x - c) @ r.T + c + shift - x
+    moved = body.deform(u, np.broadcast_to(r - np.eye(3), (len(x), 3, 3)).copy())
+    np.testing.assert_allclose(moved, (rest - c) @ r.T + c + shift, atol=2e-7)
+
+
+def test_pieces_separated_by_a_cut_move_independently():
+    body = _body()
+    body.cut(plane_triangles([0.0031, 0, 0], [1, 0, 0], 0.1))
+    rest = body.surface()[0].astype(np.float64).copy()
+    x = body.node_positions()
+    left = x[:, 0] < 0.0031
+    u = np.where(left[:, None], [0.0, 0.0, -0.005], [0.0, 0.003, 0.0])
+    moved = body.deform(u)
+    shift = moved - rest
+    left_v = rest[:, 0] < 0.0031 - 1e-6
+    right_v = rest[:, 0] > 0.0031 + 1e-6
+    np.testing.assert_allclose(shift[left_v], [[0.0, 0.0, -0.005]] * left_v.sum(), atol=1e-7)
+    np.testing.assert_allclose(shift[right_v], [[0.0, 0.003, 0.0]] * right_v.sum(), atol=1e-7)
+    # the two walls at the cut follow their own sides
+    on_cut = ~left_v & ~right_v
+    assert on_cut.any()
+    assert set(np.round(shift[on_cut, 2], 6)) | set(np.round(shift[on_cut, 1], 6)) >= {-0.005, 0.003}

@@ -1,0 +1,110 @@
+"""Splitting-cubes kernels against their numpy oracles, plus an invariant and a regression."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from surgical_cut import default_scene_path, load_scene
+from surgical_cut.reference import splitting_cubes as oracle
+from surgical_cut.shapes import shape_surface
+from surgical_cut.splitting_cubes.kernels import (interpolate_surface_vertices,
+                                                  intersect_grid_edges, label_inside_points)
+
+DEVICE = "cpu"
+
+
+def _sphere_scene():
+    import copy
+
+    import yaml
+
+    d = yaml.safe_load(default_scene_path().read_text())
+    d["tissue"]["shape"] = {"type": "sphere", "radius": 0.01}
+    d["fixed_region"] = {"type": "none"}
+    d["resolution"] = {"phyxel_spacing": 0.004, "grid_cell": 0.004}
+    return load_scene(copy.deepcopy(d))
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    v, t = shape_surface(_sphere_scene())
+    mesh = wp.Mesh(points=wp.array(v, dtype=wp.vec3, device=DEVICE),
+                   indices=wp.array(t.ravel(), dtype=wp.int32, device=DEVICE),
+                   support_winding_number=True)
+    return v, t, mesh
+
+
+def test_inside_labels_match_the_winding_number_oracle(sphere):
+    v, t, mesh = sphere
+    points = np.random.default_rng(1).uniform(-0.015, 0.015, size=(300, 3))
+    out = wp.zeros(len(points), dtype=wp.int32, device=DEVICE)
+    wp.launch(label_inside_points, dim=len(points), inputs=[mesh.id, wp.array(points, dtype=wp.vec3)],
+              outputs=[out], device=DEVICE)
+    np.testing.assert_array_equal(out.numpy().astype(bool), oracle.label_inside_points(v, t, points))
+
+
+def test_inside_is_the_ball_away_from_its_surface(sphere):
+    """Invariant: |p| < r - e inside, |p| > r + e outside (the polyhedron is within e of it)."""
+    v, t, _ = sphere
+    points = np.random.default_rng(2).uniform(-0.015, 0.015, size=(400, 3))
+    r = np.linalg.norm(points, axis=1)
+    inside = oracle.label_inside_points(v, t, points)
+    assert inside[r < 0.0095].all() and not inside[r > 0.0101].any()
+
+
+def test_edge_crossings_match_the_moller_trumbore_oracle(sphere):
+    v, t, mesh = sphere
+    rng = np.random.default_rng(3)
+    origins = rng.uniform(-0.014, 0.012, size=(400, 3))
+    axes = rng.integers(0, 3, 400).astype(np.int32)
+    length = 0.004
+    tt = wp.zeros(400, dtype=float, device=DEVICE)
+    nn = wp.zeros(400, dtype=wp.vec3, device=DEVICE)
+    wp.launch(intersect_grid_edges, dim=400,
+              inputs=[mesh.id, wp.array(origins, dtype=wp.vec3), wp.array(axes, dtype=wp.int32),
+                      length], outputs=[tt, nn], device=DEVICE)
+    t_ref, n_ref = oracle.intersect_grid_edges(v, t, origins, axes, length)
+    t_out = tt.numpy()
+    hit = t_ref >= 0
+    assert hit.sum() > 20
+    np.testing.assert_array_equal(t_out >= 0, hit)
+    np.testing.assert_allclose(t_out[hit], t_ref[hit], atol=1e-5)
+    np.testing.assert_allclose(np.abs((nn.numpy()[hit] * n_ref[hit]).sum(1)), 1.0, atol=1e-5)
+
+
+def _interpolate(rest, dep, w, node_rest, node_u, node_grad):
+    out = wp.zeros(len(rest), dtype=wp.vec3, device=DEVICE)
+    wp.launch(interpolate_surface_vertices, dim=len(rest),
+              inputs=[wp.array(rest, dtype=wp.vec3), wp.array(dep, dtype=wp.int32),
+                      wp.array(w, dtype=float), wp.array(node_rest, dtype=wp.vec3),
+                      wp.array(node_u, dtype=wp.vec3), wp.array(node_grad, dtype=wp.mat33)],
+              outputs=[out], device=DEVICE)
+    return out.numpy()
+
+
+def test_interpolation_matches_its_oracle_on_random_input():
+    rng = np.random.default_rng(4)
+    nv, nd = 50, 20
+    rest = rng.normal(size=(nv, 3))
+    dep = rng.integers(-1, nd, size=(nv, 8)).astype(np.int32)
+    dep[:, 0] = rng.integers(0, nd, nv)  # at least one dependency each
+    w = rng.uniform(0.01, 1, size=(nv, 8)).astype(np.float32)
+    args = (rest, dep, w, rng.normal(size=(nd, 3)), rng.normal(size=(nd, 3)),
+            rng.normal(size=(nd, 3, 3)))
+    np.testing.assert_allclose(_interpolate(*args), oracle.interpolate_surface_vertices(*args),
+                               rtol=1e-5, atol=1e-5)
+
+
+def test_interpolation_reproduces_an_affine_field_exactly():
+    """u(x) = G x + c at the nodes, grad u = G: every vertex moves to x + G x + c."""
+    rng = np.random.default_rng(5)
+    node_rest = rng.normal(size=(10, 3))
+    g = rng.normal(scale=0.1, size=(3, 3))
+    c = rng.normal(size=3)
+    rest = rng.normal(size=(30, 3))
+    dep = np.full((30, 8), -1, np.int32)
+    dep[:, :3] = rng.integers(0, 10, size=(30, 3))
+    w = rng.uniform(0.01, 1, size=(30, 8)).astype(np.float32)
+    out = _interpolate(rest, dep, w, node_rest, node_rest @ g.T + c,
+                       np.broadcast_to(g, (10, 3, 3)).copy())
+    np.testing.assert_allclose(out, rest + rest @ g.T + c, atol=1e-5)
