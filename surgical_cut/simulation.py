@@ -9,8 +9,10 @@ The public, ROS-free Python API::
     verts, tris = sim.surface()
 
 Stages with no work in a frame are skipped and do not appear in ``FrameStats.timings``.
-The cut, occlusion and solver stages are filled in by later subsystems without changing
-these signatures; until then the surface is the scene's rest shape.
+The surface is the splitting-cubes surface of the scene's shape and of every cut so far.
+The blade sweep, occlusion and solver stages are filled in by later subsystems without
+changing these signatures; until the solver exists the body does not deform, so world and
+rest space coincide.
 """
 
 from __future__ import annotations
@@ -23,10 +25,15 @@ from typing import Sequence
 
 import numpy as np
 
-from .scene import Scene
+from .scene import MeshShape, Scene
 from .shapes import shape_surface
+from .splitting_cubes.body import CutStats, SplittingCubes
 
-__all__ = ["Simulation", "FrameStats", "ToolPose", "resolve_device"]
+__all__ = ["Simulation", "FrameStats", "ToolPose", "CutStats", "resolve_device"]
+
+#: Primitives are triangulated this much finer than the grid before they are inserted, so
+#: that the input polyhedron's own error stays well below the grid's.
+PRIMITIVE_REFINEMENT = 4
 
 #: Stage names in frame order; the ROS node appends "encode" and "publish".
 STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface")
@@ -88,7 +95,10 @@ class Simulation:
     def __init__(self, scene: Scene, device: str = "auto"):
         self.scene = scene
         self.device = resolve_device(device)
-        self._rest_vertices, self._triangles = shape_surface(scene)
+        cell = scene.resolution.grid_cell
+        edge = None if isinstance(scene.shape, MeshShape) else cell / PRIMITIVE_REFINEMENT
+        self.body = SplittingCubes(*shape_surface(scene, edge_length=edge), cell,
+                                   device=self.device)
         self._queue: deque[ToolPose] = deque()
         self.reset()
 
@@ -124,7 +134,7 @@ class Simulation:
         """Advances the simulation by one frame of ``dt`` seconds and returns its stats."""
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-        stats = FrameStats(triangles=len(self._triangles))
+        stats = FrameStats(triangles=len(self.body.surface()[1]))
 
         t0 = time.perf_counter()
         while self._queue:
@@ -134,11 +144,8 @@ class Simulation:
             stats.timings["poses"] = time.perf_counter() - t0
 
         if self._surface_dirty:
-            t0 = time.perf_counter()
-            self._vertices = self._rest_vertices.astype(np.float32)
             self._surface_dirty = False
             stats.surface_changed = True
-            stats.timings["surface"] = time.perf_counter() - t0
 
         self.time += dt
         self.frame += 1
@@ -153,13 +160,25 @@ class Simulation:
             vertices [m], (V, 3) float32; triangles (T, 3) int32, counter-clockwise seen
             from outside. A piece shares its vertices; the two walls of a cut have their own.
         """
-        return self._vertices, self._triangles
+        return self.body.surface()
 
-    def cut(self, triangles: np.ndarray) -> None:
-        """Inserts world-space cut triangles [m], (K, 3, 3) (the path of the blade's sweep)."""
-        raise NotImplementedError(
-            "Simulation.cut() needs the splitting-cubes surface, which is not implemented yet; "
-            "the surface stays the scene's rest shape")
+    def cut(self, triangles: np.ndarray) -> CutStats:
+        """Cuts the tissue with world-space triangles [m], (K, 3, 3), at once.
+
+        This is the path the blade's sweep takes. Grid edges crossed inside the tissue
+        become cut; ``surface()`` shows the result, and the next ``step`` reports the surface
+        as changed. Triangles outside the tissue or of zero area change nothing.
+
+        Raises:
+            ValueError: not (K, 3, 3) or non-finite.
+        """
+        tri = np.asarray(triangles, dtype=np.float64)
+        if tri.ndim != 3 or tri.shape[1:] != (3, 3):
+            raise ValueError(f"cut triangles must have shape (K, 3, 3), got {tri.shape}")
+        stats = self.body.cut(tri)  # world = rest until the solver deforms the body
+        if stats.new_edges:
+            self._surface_dirty = True
+        return stats
 
     def reset(self) -> None:
         """Back to the rest shape at time 0, with no queued poses."""
@@ -167,7 +186,7 @@ class Simulation:
         self.time = 0.0
         self.frame = 0
         self.tool_pose: ToolPose | None = None
-        self._vertices = self._rest_vertices.astype(np.float32)
+        self.body.reset()
         self._surface_dirty = True
 
     @property

@@ -40,7 +40,7 @@ def test_push_queues_and_step_consumes_every_pose(sim):
 def test_idle_frame_skips_every_stage(sim):
     sim.reset()
     first = sim.step(1 / 60)
-    assert first.surface_changed and "surface" in first.timings
+    assert first.surface_changed
     idle = sim.step(1 / 60)
     assert idle.timings == {} and not idle.surface_changed
     assert sim.time == pytest.approx(2 / 60) and sim.frame == 2
@@ -84,9 +84,25 @@ def test_step_refuses_bad_dt(sim, dt):
         sim.step(dt)
 
 
-def test_cut_says_it_is_not_there_yet(sim):
-    with pytest.raises(NotImplementedError, match="splitting-cubes"):
-        sim.cut(np.zeros((1, 3, 3)))
+def test_cut_changes_the_surface_and_reset_undoes_it(sim):
+    from surgical_cut.cutting import plane_triangles
+
+    sim.reset()
+    sim.step(1 / 60)
+    before = len(sim.surface()[1])
+    stats = sim.cut(plane_triangles([0.0, 0.0, 0.0], [1.0, 0.2, 0.1], 0.1))
+    assert stats.new_edges > 0 and len(sim.surface()[1]) > before
+    assert sim.step(1 / 60).surface_changed
+    mesh = trimesh.Trimesh(*sim.surface(), process=False)
+    assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 2
+    sim.reset()
+    assert len(sim.surface()[1]) == before
+
+
+@pytest.mark.parametrize("bad", [np.zeros((3, 3)), np.zeros((2, 4, 3))])
+def test_cut_refuses_badly_shaped_triangles(sim, bad):
+    with pytest.raises(ValueError, match=r"\(K, 3, 3\)"):
+        sim.cut(bad)
 
 
 def test_reset_returns_to_time_zero_and_drops_the_queue(sim):

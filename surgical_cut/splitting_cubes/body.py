@@ -63,7 +63,7 @@ class SplittingCubes:
                                                dtype=wp.int32, device=device),
                               support_winding_number=True)
         self._insert_shape()
-        self.cuts: list[np.ndarray] = []
+        self._initial = self.grid.copy()
         self._refresh()
 
     # -- construction ------------------------------------------------------------------------
@@ -125,8 +125,8 @@ class SplittingCubes:
         stats = CutStats()
         if len(tri):
             self._cut(tri + _NUDGE * self.grid.cell, stats)
-            self.cuts.append(tri)
-        self._refresh()
+        if stats.new_edges:
+            self._refresh()
         stats.cells = self._surface.cells
         stats.nonmanifold_centres = self._surface.nonmanifold_centres
         return stats
@@ -166,6 +166,11 @@ class SplittingCubes:
         stats.new_edges = int(both.sum())
         g.add_cut_edges(low[both], axis[both], np.clip(t[both], T_MIN, 1 - T_MIN), n[both],
                         alive[both, 0], alive[both, 1])
+
+    def reset(self) -> None:
+        """Back to the initial surface: every cut undone."""
+        self.grid = self._initial.copy()
+        self._refresh()
 
     # -- the surface -------------------------------------------------------------------------
 

@@ -59,6 +59,13 @@ class SparseGrid:
             np.zeros(keys.shape, bool)
         return np.where(found, idx, -1)
 
+    def copy(self) -> "SparseGrid":
+        """An independent copy (same geometry, copied node arrays)."""
+        other = SparseGrid(self.origin, self.cell, self.dims)
+        other.keys, other.t = self.keys.copy(), self.t.copy()
+        other.normals, other.alive = self.normals.copy(), self.alive.copy()
+        return other
+
     @property
     def node_count(self) -> int:
         return len(self.keys)
