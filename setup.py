@@ -35,6 +35,7 @@ setup(
             "hypothesis",
             "scipy",
             "manifold3d",
+            "rtree",
         ],
     },
     zip_safe=True,

@@ -1,0 +1,170 @@
+"""Accuracy of the splitting-cubes surface against exact booleans (manifold3d).
+
+For the default block and a sphere: (a) the initial surface, (b) a planar through-cut,
+(c) a cylinder cut out (the paper's Fig. 9), at several cell sizes. Reported: the two-sided
+Hausdorff distance between our surface and the exact one (surface samples and vertices of
+each, closest points on the other by Warp's BVH query ``mesh_query_point_no_sign``; trimesh's
+``closest_point`` missed the nearest face on large flat meshes) as a fraction of the cell and
+of the body, and the largest relative volume error over the pieces (matched by volume rank).
+
+    .venv/bin/python -m bench.splitting_cubes_accuracy   # writes docs/splitting_cubes_accuracy.md
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from pathlib import Path
+
+import manifold3d as m3
+import numpy as np
+import trimesh
+import warp as wp
+import yaml
+
+from bench.machine import describe
+from surgical_cut import Simulation, default_scene_path, load_scene
+from surgical_cut.cutting import cylinder_triangles, plane_triangles
+
+DOCS = Path(__file__).resolve().parent.parent / "docs" / "splitting_cubes_accuracy.md"
+CELLS_ACROSS = (8, 16, 32, 64)
+PLANE_POINT, PLANE_NORMAL = np.array([0.0031, 0.0, 0.0]), np.array([1.0, 0.05, 0.1])
+CYLINDER_RADIUS, SEGMENTS = 0.012, 64
+SHAPES = {
+    "block": ({"type": "box", "size": [0.06, 0.04, 0.02]}, 0.06),
+    "sphere": ({"type": "sphere", "radius": 0.02}, 0.04),
+}
+
+
+def _reference(shape: dict, case: str) -> list[m3.Manifold]:
+    if shape["type"] == "box":
+        body = m3.Manifold.cube(shape["size"], True)
+    else:
+        body = m3.Manifold.sphere(shape["radius"], 256)
+    if case == "initial":
+        return [body]
+    if case == "plane":
+        n = PLANE_NORMAL / np.linalg.norm(PLANE_NORMAL)
+        return list(body.split_by_plane(n.tolist(), float(n @ PLANE_POINT)))
+    cylinder = m3.Manifold.cylinder(0.2, CYLINDER_RADIUS, CYLINDER_RADIUS, SEGMENTS, True)
+    return [body - cylinder, body ^ cylinder]
+
+
+def _trimesh(manifold: m3.Manifold) -> trimesh.Trimesh:
+    mesh = manifold.to_mesh()
+    return trimesh.Trimesh(np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts))
+
+
+def _cut(sim: Simulation, case: str) -> None:
+    if case == "plane":
+        sim.cut(plane_triangles(PLANE_POINT, PLANE_NORMAL, 0.1))
+    elif case == "cylinder":
+        sim.cut(cylinder_triangles((0.0, 0.0), CYLINDER_RADIUS, -0.1, 0.1, SEGMENTS))
+
+
+@wp.kernel
+def _closest_distance(mesh: wp.uint64, points: wp.array(dtype=wp.vec3),
+                      distance: wp.array(dtype=float)):
+    i = wp.tid()
+    q = wp.mesh_query_point_no_sign(mesh, points[i], 1.0e6)
+    distance[i] = wp.length(points[i] - wp.mesh_eval_position(mesh, q.face, q.u, q.v))
+
+
+def _distances(target: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    mesh = wp.Mesh(points=wp.array(target.vertices, dtype=wp.vec3),
+                   indices=wp.array(target.faces.ravel().astype(np.int32), dtype=wp.int32))
+    out = wp.zeros(len(points), dtype=float)
+    wp.launch(_closest_distance, dim=len(points), inputs=[mesh.id, wp.array(points, dtype=wp.vec3)],
+              outputs=[out])
+    return out.numpy()
+
+
+def _hausdorff(a: trimesh.Trimesh, b: trimesh.Trimesh, n: int = 50000) -> float:
+    worst = 0.0
+    for x, y in ((a, b), (b, a)):
+        points = np.concatenate([trimesh.sample.sample_surface(x, n, seed=0)[0], x.vertices])
+        worst = max(worst, float(_distances(y, points).max()))
+    return worst
+
+
+def _volume_error(ours: list[trimesh.Trimesh], exact: list[trimesh.Trimesh]) -> tuple[float, float]:
+    """Largest relative volume error of the len(exact) largest pieces, matched by volume rank;
+    and the total volume of any further (extra) pieces."""
+    mine = sorted((p.volume for p in ours), reverse=True)
+    ref = sorted((p.volume for p in exact), reverse=True)
+    error = max(abs(m - e) / e for m, e in zip(mine, ref))
+    return error, float(sum(mine[len(ref):]))
+
+
+def run() -> list[dict]:
+    base = yaml.safe_load(default_scene_path().read_text())
+    rows = []
+    for name, (shape, size) in SHAPES.items():
+        for across in CELLS_ACROSS:
+            cell = size / across
+            d = copy.deepcopy(base)
+            d["tissue"]["shape"] = shape
+            d["fixed_region"] = {"type": "none"}
+            d["resolution"] = {"phyxel_spacing": cell, "grid_cell": cell}
+            scene = load_scene(d)
+            for case in ("initial", "plane", "cylinder"):
+                sim = Simulation(scene, device="cpu")
+                t0 = time.perf_counter()
+                _cut(sim, case)
+                seconds = time.perf_counter() - t0
+                v, t = sim.surface()
+                ours = trimesh.Trimesh(v.astype(np.float64), t, process=False)
+                pieces = [p for p in ours.split(only_watertight=False)
+                          if abs(p.volume) > 1e-9 * cell ** 3]
+                exact = [_trimesh(m) for m in _reference(shape, case)]
+                h = _hausdorff(ours, trimesh.util.concatenate(exact))
+                rows.append({"shape": name, "case": case, "cells_across": across,
+                             "cell_mm": cell * 1e3, "triangles": len(t),
+                             "pieces": len(pieces), "exact_pieces": len(exact),
+                             "hausdorff_cells": h / cell, "hausdorff_body": h / size,
+                             "volume_error": _volume_error(pieces, exact)[0],
+                             "extra_volume_cells": _volume_error(pieces, exact)[1] / cell ** 3,
+                             "watertight": bool(ours.is_watertight and ours.is_winding_consistent),
+                             "cut_s": seconds})
+                r = rows[-1]
+                print(f"{name:6s} {case:8s} {across:3d} cells: Hausdorff {r['hausdorff_cells']:.3f} "
+                      f"cell, volume error {100 * r['volume_error']:.3f} %, {len(t)} triangles",
+                      flush=True)
+    return rows
+
+
+def write(rows: list[dict], machine: str) -> None:
+    lines = [
+        "# Splitting-cubes surface against exact booleans",
+        "",
+        "Written by `.venv/bin/python -m bench.splitting_cubes_accuracy`. Reference: manifold3d "
+        "(a 256-segment sphere, the block as is, a 64-segment cylinder matching the cut's). "
+        "Hausdorff: two-sided, over 50k surface samples and all vertices of each surface "
+        "(closest points by Warp's BVH). Volume error: largest over the exact pieces, matched "
+        "with ours by volume rank. Where the cut plane meets the sphere at a grazing angle, a "
+        "grid node can lie in a wedge whose connection to its piece passes between nodes: it "
+        "becomes a piece of its own; such extra pieces and their volume (in cells) are listed.",
+        f"Machine: {machine}. Goal (issue 3): Hausdorff <= 0.5 cell and volume error <= 1 % "
+        "at 32 cells across the body.",
+        "",
+        "| shape | case | cells across | cell [mm] | triangles | pieces (exact) | "
+        "Hausdorff [cell] | Hausdorff [body] | volume error | extra pieces [cell^3] | closed | goal |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|",
+    ]
+    for r in rows:
+        goal = ""
+        if r["cells_across"] == 32:
+            goal = "met" if r["hausdorff_cells"] <= 0.5 and r["volume_error"] <= 0.01 else "MISSED"
+        lines.append(
+            f"| {r['shape']} | {r['case']} | {r['cells_across']} | {r['cell_mm']:.3f} | "
+            f"{r['triangles']:,} | {r['pieces']} ({r['exact_pieces']}) | "
+            f"{r['hausdorff_cells']:.3f} | {r['hausdorff_body']:.5f} | "
+            f"{100 * r['volume_error']:.3f} % | {r['extra_volume_cells']:.3f} | "
+            f"{'yes' if r['watertight'] else 'NO'} | {goal} |")
+    DOCS.parent.mkdir(exist_ok=True)
+    DOCS.write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    write(run(), describe())
+    print(f"wrote {DOCS}")
