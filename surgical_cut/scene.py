@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
 __all__ = [
     "SceneError",
@@ -289,6 +288,8 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
     if isinstance(source, Mapping):
         data, base_dir, name = source, Path.cwd(), "<dict>"
     else:
+        import yaml  # only scene files need it (the GPU machine runs dict scenes without it)
+
         path = Path(source)
         if not path.is_file():
             raise SceneError("scene", str(source), "expected a path to a readable YAML file")

@@ -1,0 +1,102 @@
+"""Checks on a CUDA device (the GPU machine has Warp but no ROS, pytest or trimesh).
+
+The splitting-cubes kernels on CUDA against their numpy oracles, and the surfaces of the
+default block before and after cuts: closed (every edge used twice, in opposite directions)
+with the block's volume. Exits non-zero on a failure.
+
+    python -m bench.gpu_check --device cuda:0
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+import warp as wp
+
+from surgical_cut.cutting import cylinder_triangles, plane_triangles
+from surgical_cut.reference import splitting_cubes as oracle
+from surgical_cut.shapes import _box, _sphere
+from surgical_cut.splitting_cubes.body import SplittingCubes
+from surgical_cut.splitting_cubes.kernels import (interpolate_surface_vertices,
+                                                  intersect_grid_edges, label_inside_points)
+
+
+def _closed(triangles: np.ndarray) -> bool:
+    directed = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    forward = {tuple(e) for e in directed.tolist()}
+    return len(forward) == len(directed) and all((b, a) in forward for a, b in forward)
+
+
+def _volume(v: np.ndarray, t: np.ndarray) -> float:
+    a, b, c = (v[t[:, k]].astype(np.float64) for k in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def main(device: str) -> int:
+    failures = []
+
+    def check(name, ok):
+        print(f"{'ok  ' if ok else 'FAIL'} {name}", flush=True)
+        if not ok:
+            failures.append(name)
+
+    rng = np.random.default_rng(0)
+    v, t = _sphere(0.01, 0.004)
+    mesh = wp.Mesh(points=wp.array(v, dtype=wp.vec3, device=device),
+                   indices=wp.array(t.ravel().astype(np.int32), dtype=wp.int32, device=device),
+                   support_winding_number=True)
+    pts = rng.uniform(-0.015, 0.015, size=(500, 3))
+    inside = wp.zeros(500, dtype=wp.int32, device=device)
+    wp.launch(label_inside_points, dim=500, inputs=[mesh.id, wp.array(pts, dtype=wp.vec3,
+                                                                      device=device)],
+              outputs=[inside], device=device)
+    check("label_inside_points == oracle",
+          np.array_equal(inside.numpy().astype(bool), oracle.label_inside_points(v, t, pts)))
+    axes = rng.integers(0, 3, 500).astype(np.int32)
+    tt = wp.zeros(500, dtype=float, device=device)
+    nn = wp.zeros(500, dtype=wp.vec3, device=device)
+    wp.launch(intersect_grid_edges, dim=500,
+              inputs=[mesh.id, wp.array(pts, dtype=wp.vec3, device=device),
+                      wp.array(axes, dtype=wp.int32, device=device), 0.004],
+              outputs=[tt, nn], device=device)
+    t_ref, _ = oracle.intersect_grid_edges(v, t, pts, axes, 0.004)
+    got = tt.numpy()
+    check("intersect_grid_edges == oracle", np.array_equal(got >= 0, t_ref >= 0) and
+          np.allclose(got[t_ref >= 0], t_ref[t_ref >= 0], atol=1e-5))
+    nv, nd = 64, 16
+    args = (rng.normal(size=(nv, 3)), np.c_[rng.integers(0, nd, (nv, 1)),
+                                            rng.integers(-1, nd, (nv, 7))].astype(np.int32),
+            rng.uniform(0.01, 1, (nv, 8)).astype(np.float32), rng.normal(size=(nd, 3)),
+            rng.normal(size=(nd, 3)), rng.normal(size=(nd, 3, 3)))
+    out = wp.zeros(nv, dtype=wp.vec3, device=device)
+    wp.launch(interpolate_surface_vertices, dim=nv,
+              inputs=[wp.array(args[0], dtype=wp.vec3, device=device),
+                      wp.array(args[1], dtype=wp.int32, device=device),
+                      wp.array(args[2], dtype=float, device=device),
+                      wp.array(args[3], dtype=wp.vec3, device=device),
+                      wp.array(args[4], dtype=wp.vec3, device=device),
+                      wp.array(args[5], dtype=wp.mat33, device=device)],
+              outputs=[out], device=device)
+    check("interpolate_surface_vertices == oracle",
+          np.allclose(out.numpy(), oracle.interpolate_surface_vertices(*args), atol=1e-4))
+
+    size = np.array([0.06, 0.04, 0.02])
+    body = SplittingCubes(*_box(size, 0.0005), 0.002, device=device)
+    vv, tt2 = body.surface()
+    check(f"block closed, {len(tt2)} triangles", _closed(tt2) and len(tt2) == 17600)
+    check("block volume", abs(_volume(vv, tt2) - size.prod()) < 1e-4 * size.prod())
+    body.cut(plane_triangles([0.0031, 0, 0], [1, 0.05, 0.1], 0.1))
+    body.cut(cylinder_triangles((-0.012, 0.0), 0.008, -0.03, 0.03))
+    vv, tt2 = body.surface()
+    check("cut block closed", _closed(tt2))
+    check("cut block volume", abs(_volume(vv, tt2) - size.prod()) < 1e-3 * size.prod())
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="cuda:0")
+    wp.config.log_level = wp.LOG_WARNING
+    sys.exit(main(ap.parse_args().device))

@@ -1,0 +1,147 @@
+"""Speed of the splitting cubes: the initial surface and incremental cuts, beside Warp's own
+marching cubes on the same grid (``warp.geometry.IsoSurfaceMarchingCubes``) as the peer.
+
+Initial surface: the block's surface inserted as one big cut and triangulated, against
+marching cubes of the block's signed distance sampled on the same nodes (field given, only
+the extraction timed). Incremental cuts: blade-sized sweeps (a 10 mm deep vertical blade
+advancing 1/3 mm, 20 mm/s at 60 frames/s) into the default block, one ``cut`` each; cells
+touched are the cells around the newly cut edges. Medians of repeated runs, same device,
+same run.
+
+    .venv/bin/python -m bench.splitting_cubes_speed [--device cuda:0]
+    # writes docs/splitting_cubes_speed-<device>.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from bench.machine import describe
+from surgical_cut.shapes import _box
+from surgical_cut.splitting_cubes.body import SplittingCubes
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+SIZE = np.array([0.06, 0.04, 0.02])
+CELLS_ACROSS = (16, 32, 64, 128)
+
+
+def _median(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        wp.synchronize()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _marching_cubes_s(body: SplittingCubes, device: str, repeats: int) -> tuple[float, int]:
+    import warp.geometry as geometry
+
+    g = body.grid
+    dims = [int(d) for d in g.dims]
+    ijk = np.stack(np.meshgrid(*[np.arange(d) for d in dims], indexing="ij"), -1)
+    x = g.origin + g.cell * ijk
+    q = np.abs(x) - SIZE / 2
+    sdf = np.linalg.norm(np.maximum(q, 0), axis=-1) + np.minimum(q.max(-1), 0)
+    field = wp.array(sdf.astype(np.float32), device=device)
+    mc = geometry.IsoSurfaceMarchingCubes(*dims, lower=tuple(g.origin),
+                                          upper=tuple(g.origin + g.cell * (g.dims - 1)))
+    mc.surface(field, 0.0)  # builds the kernels
+    return _median(lambda: mc.surface(field, 0.0), repeats), int(mc.indices.shape[0] // 3)
+
+
+def _blade_sweeps(n: int, cell: float) -> list[np.ndarray]:
+    step = 0.02 / 60
+    y = -0.025 + step * np.arange(n + 1)
+    top, bottom = 0.0101, 0.0001
+    sweeps = []
+    for a, b in zip(y[:-1], y[1:]):
+        p = np.array([[0.0007, a, bottom], [0.0007, b, bottom], [0.0007, b, top], [0.0007, a, top]])
+        sweeps.append(np.array([[p[0], p[1], p[2]], [p[0], p[2], p[3]]]))
+    return sweeps
+
+
+def run(device: str) -> dict:
+    rows = []
+    for across in CELLS_ACROSS:
+        cell = SIZE[0] / across
+        v, t = _box(SIZE, cell / 4)
+        SplittingCubes(v, t, cell, device=device)  # kernels built and loaded
+        repeats = 3 if across < 128 else 1
+        ours = _median(lambda: SplittingCubes(v, t, cell, device=device), repeats)
+        body = SplittingCubes(v, t, cell, device=device)
+        mc_s, mc_tris = _marching_cubes_s(body, device, 5)
+        rows.append({"cells_across": across, "nodes": int(np.prod(body.grid.dims)),
+                     "stored": body.grid.node_count, "triangles": len(body.surface()[1]),
+                     "ours_s": ours, "mc_s": mc_s, "mc_triangles": mc_tris})
+        print(f"{across:4d} cells across: ours {ours * 1e3:9.2f} ms, marching cubes "
+              f"{mc_s * 1e3:8.3f} ms", flush=True)
+
+    cell = 0.002
+    v, t = _box(SIZE, cell / 4)
+    body = SplittingCubes(v, t, cell, device=device)
+    per_cut, touched = [], 0
+    for sweep in _blade_sweeps(90, cell):
+        t0 = time.perf_counter()
+        stats = body.cut(sweep)
+        wp.synchronize()
+        per_cut.append(time.perf_counter() - t0)
+        touched += 4 * stats.new_edges
+    cuts = {"cuts": len(per_cut), "median_ms": statistics.median(per_cut) * 1e3,
+            "max_ms": max(per_cut) * 1e3, "touched": touched,
+            "cells_per_s": touched / sum(per_cut), "triangles": len(body.surface()[1])}
+    print(f"incremental: {cuts['median_ms']:.2f} ms per cut (median), "
+          f"{cuts['cells_per_s']:.0f} cells touched per second", flush=True)
+    return {"initial": rows, "cuts": cuts}
+
+
+def write(result: dict, device: str, machine: str) -> Path:
+    path = DOCS / f"splitting_cubes_speed-{device.split(':')[0]}.md"
+    lines = [
+        f"# Splitting cubes speed on {device}",
+        "",
+        "Written by `.venv/bin/python -m bench.splitting_cubes_speed --device " + device + "`.",
+        f"Machine: {machine}. Medians of repeated runs; the peer runs in the same process.",
+        "",
+        "## Initial surface (60 x 40 x 20 mm block)",
+        "",
+        "| cells across | grid nodes | stored nodes | triangles | ours [ms] | "
+        "marching cubes [ms] | MC triangles | ours / MC |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in result["initial"]:
+        lines.append(f"| {r['cells_across']} | {r['nodes']:,} | {r['stored']:,} | "
+                     f"{r['triangles']:,} | {r['ours_s'] * 1e3:.2f} | {r['mc_s'] * 1e3:.3f} | "
+                     f"{r['mc_triangles']:,} | {r['ours_s'] / r['mc_s']:.0f}x |")
+    c = result["cuts"]
+    lines += [
+        "",
+        "Ours includes what marching cubes is given: the inside labels of every grid node "
+        "(winding numbers) and the edge crossings (ray casts), then the table look-up, vertex "
+        "placement and welding; marching cubes gets the sampled signed distance.",
+        "",
+        "## Incremental cuts (default block, 2 mm cells)",
+        "",
+        f"{c['cuts']} blade sweeps of one frame each: median {c['median_ms']:.2f} ms per cut "
+        f"(max {c['max_ms']:.2f} ms), {c['touched']:,} cells touched, "
+        f"{c['cells_per_s']:,.0f} cells touched per second; {c['triangles']:,} triangles after.",
+        "Each cut currently re-triangulates the whole surface on the host (numpy), so its cost "
+        "follows the surface size, not the cells touched.",
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    args = ap.parse_args()
+    wp.config.log_level = wp.LOG_WARNING
+    print(f"wrote {write(run(args.device), args.device, describe())}")
