@@ -27,12 +27,16 @@ def _camera(view_dir: np.ndarray) -> np.ndarray:
 
 
 def render_surface(vertices: np.ndarray, triangles: np.ndarray, *, width: int = 960,
-                   height: int = 640, view_dir=(0.9, -1.4, 1.1)) -> np.ndarray:
+                   height: int = 640, view_dir=(0.9, -1.4, 1.1),
+                   face_rgb: np.ndarray | None = None, frame: np.ndarray | None = None) -> np.ndarray:
     """Renders a triangle surface, shaded by facet, seen from ``view_dir`` (world, +z up).
 
     Args:
         vertices: [m], (V, 3); triangles: (T, 3) indices, counter-clockwise from outside
             (back faces are not drawn).
+        face_rgb: colour of each triangle in [0, 1], (T, 3) (default: tissue pink).
+        frame: points [m] (N, 3) the view is fitted to (default: the vertices), so that
+            several pictures can share one framing.
 
     Returns:
         RGB image, (height, width, 3) uint8.
@@ -44,7 +48,8 @@ def render_surface(vertices: np.ndarray, triangles: np.ndarray, *, width: int = 
         return (image * 255).astype(np.uint8)
     cam = _camera(np.asarray(view_dir, dtype=np.float64))
     p = v @ cam.T  # screen x, screen y, depth towards the viewer
-    lo, hi = p[:, :2].min(axis=0), p[:, :2].max(axis=0)
+    fit = p if frame is None else np.asarray(frame, np.float64).reshape(-1, 3) @ cam.T
+    lo, hi = fit[:, :2].min(axis=0), fit[:, :2].max(axis=0)
     scale = 0.9 * min(width / max(hi[0] - lo[0], 1e-12), height / max(hi[1] - lo[1], 1e-12))
     mid = 0.5 * (lo + hi)
     px = (p[:, 0] - mid[0]) * scale + width / 2
@@ -58,6 +63,7 @@ def render_surface(vertices: np.ndarray, triangles: np.ndarray, *, width: int = 
     light = cam.T @ np.array([-0.3, 0.5, 0.8])  # from the upper left of the picture
     light /= np.linalg.norm(light)
     shade = 0.25 + 0.75 * np.clip((normals @ light) / np.maximum(lengths, 1e-30), 0.0, 1.0)
+    rgb = np.broadcast_to(_TISSUE_RGB, (len(t), 3)) if face_rgb is None else np.asarray(face_rgb)
 
     zbuf = np.full((height, width), -np.inf)
     for k in np.flatnonzero(keep):
@@ -81,7 +87,7 @@ def render_surface(vertices: np.ndarray, triangles: np.ndarray, *, width: int = 
         window = zbuf[y0:y1 + 1, x0:x1 + 1]
         closer = inside & (z > window)
         window[closer] = z[closer]
-        image[y0:y1 + 1, x0:x1 + 1][closer] = _TISSUE_RGB * shade[k]
+        image[y0:y1 + 1, x0:x1 + 1][closer] = rgb[k] * shade[k]
     return (np.clip(image, 0, 1) * 255).astype(np.uint8)
 
 

@@ -25,6 +25,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .cutting.sweep import blade_sweep
 from .scene import MeshShape, Scene
 from .shapes import shape_surface
 from .splitting_cubes.body import CutStats, SplittingCubes
@@ -72,13 +73,14 @@ class FrameStats:
     """What one :meth:`Simulation.step` did.
 
     ``timings``: seconds per stage that ran this frame (see ``STAGES``); ``poses``: tool poses
-    consumed; ``surface_changed``: whether :meth:`Simulation.surface` differs from the last
-    frame; ``triangles`` and ``phyxels``: current counts (phyxels are 0 until the meshless
-    solver exists).
+    consumed; ``cut``: what the blade's sweep did (None when the tool did not move);
+    ``surface_changed``: whether :meth:`Simulation.surface` differs from the last frame;
+    ``triangles`` and ``phyxels``: counts (phyxels are 0 until the meshless solver exists).
     """
 
     timings: dict[str, float] = field(default_factory=dict)
     poses: int = 0
+    cut: CutStats | None = None
     surface_changed: bool = False
     triangles: int = 0
     phyxels: int = 0
@@ -134,14 +136,25 @@ class Simulation:
         """Advances the simulation by one frame of ``dt`` seconds and returns its stats."""
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-        stats = FrameStats(triangles=len(self.body.surface()[1]))
+        stats = FrameStats()
 
         t0 = time.perf_counter()
+        path = [] if self.tool_pose is None else [self.tool_pose]
         while self._queue:
             self.tool_pose = self._queue.popleft()
+            path.append(self.tool_pose)
             stats.poses += 1
         if stats.poses:
             stats.timings["poses"] = time.perf_counter() - t0
+
+        if len(path) >= 2:
+            t0 = time.perf_counter()
+            tool = self.scene.tool
+            sweep = blade_sweep(np.array([p.position for p in path]),
+                                np.array([p.quat_xyzw for p in path]), tool.blade_start,
+                                tool.blade_end, 0.5 * self.scene.resolution.grid_cell)
+            stats.cut = self.cut(sweep)
+            stats.timings["cut"] = time.perf_counter() - t0
 
         if self._surface_dirty:
             self._surface_dirty = False
@@ -149,6 +162,7 @@ class Simulation:
 
         self.time += dt
         self.frame += 1
+        stats.triangles = len(self.body.surface()[1])
         return stats
 
     # -- output ------------------------------------------------------------------------------
@@ -161,6 +175,11 @@ class Simulation:
             from outside. A piece shares its vertices; the two walls of a cut have their own.
         """
         return self.body.surface()
+
+    def cut_walls(self) -> np.ndarray:
+        """Which triangles of ``surface()`` are walls of a cut, (T,) bool (the rest is the
+        tissue's initial surface)."""
+        return self.body.rest_surface.cut_faces
 
     def cut(self, triangles: np.ndarray) -> CutStats:
         """Cuts the tissue with world-space triangles [m], (K, 3, 3), at once.

@@ -19,8 +19,10 @@ def node(rclpy_context):
 
 
 def _pose(x, qw=1.0):
+    """A pose above the tissue: the blade sweeps nothing."""
     m = PoseStamped()
     m.pose.position.x = x
+    m.pose.position.z = 0.1
     m.pose.orientation.w = qw
     return m
 

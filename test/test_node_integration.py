@@ -14,6 +14,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 
 from surgical_cut import default_scene_path, load_scene
+from surgical_cut.ros.node import CUT_RGBA
 from surgical_cut.ros.qos import DIAGNOSTICS_QOS, SURFACE_QOS
 
 STARTUP_S = 90.0
@@ -51,12 +52,15 @@ def test_fake_tool_drives_node_and_a_client_receives_the_surface(
                           or node_proc.poll() is not None, STARTUP_S), "no surface published"
         assert node_proc.poll() is None, node_proc.stderr.read()
 
-        tool = processes("surgical_cut.ros.fake_tool", {"trajectory": "circle", "duration": 1.5,
+        tool = processes("surgical_cut.ros.fake_tool", {"trajectory": "circle", "speed": 0.1,
                                                         "rate": 1000.0}, env=ros_env)
         assert spin_until(client, lambda: tool.poll() is not None, 60.0)
         assert tool.returncode == 0, tool.stderr.read()
-        n_diag = len(got["diagnostics"])
-        assert spin_until(client, lambda: len(got["diagnostics"]) > n_diag, 10.0)
+        n_diag = len(got["diagnostics"])  # a status of frames after the last pose
+        assert spin_until(client, lambda: len(got["diagnostics"]) > n_diag + 1, 10.0)
+        # the last Marker and Mesh of one frame (they travel on two topics)
+        assert spin_until(client, lambda: 3 * len(got["mesh"].triangles) ==
+                          len(got["surface"].points), 10.0)
 
         # the surface: a triangle list inside the scene, the mesh closed
         bounds = load_scene(default_scene_path()).bounds
@@ -73,11 +77,17 @@ def test_fake_tool_drives_node_and_a_client_receives_the_surface(
         np.testing.assert_allclose(v[t].reshape(-1, 3), points)
         closed = trimesh.Trimesh(v, t, process=False)
         assert closed.is_watertight and closed.is_winding_consistent and closed.volume > 0
+        # the blade's circle cut a cylinder out: two pieces, its walls coloured as cut
+        assert len(closed.split(only_watertight=False)) == 2
+        colors = np.array([(c.r, c.g, c.b) for c in marker.colors])
+        assert len(colors) == len(points)
+        assert np.isclose(colors, CUT_RGBA[:3], atol=1e-6).all(axis=1).sum() > 100
 
         # the diagnostics saw the fake tool's 1 kHz stream
         values = [dict((kv.key, kv.value) for kv in s.values)
                   for d in got["diagnostics"] for s in d.status]
-        assert all(v["device"] == "cpu" and v["triangles"] == str(len(t)) for v in values)
+        assert all(v["device"] == "cpu" for v in values)
+        assert values[-1]["triangles"] == str(len(t))
         assert max(float(v["pose_rate_hz"]) for v in values) > 300, values
         assert {"frame_ms_median", "frame_ms_p95", "frame_ms_max", "frame_rate_hz",
                 "phyxels"} <= set(values[-1])

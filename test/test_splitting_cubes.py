@@ -260,3 +260,21 @@ def test_pieces_separated_by_a_cut_move_independently():
     on_cut = ~left_v & ~right_v
     assert on_cut.any()
     assert set(np.round(shift[on_cut, 2], 6)) | set(np.round(shift[on_cut, 1], 6)) >= {-0.005, 0.003}
+
+
+def test_incremental_update_equals_a_full_extraction():
+    """§6.3: only the cells around new cut edges are re-triangulated; the result is the
+    surface a full extraction of the same grid gives."""
+    from surgical_cut.splitting_cubes.surface import assemble, extract_surface
+
+    body = _body()
+    rng = np.random.default_rng(11)
+    for _ in range(6):
+        body.cut(plane_triangles(rng.uniform(-0.02, 0.02, 3), rng.normal(size=3), 0.01))
+    ours = body.rest_surface
+    full = assemble(extract_surface(body.grid))
+    # the same vertices; their last bits depend on which cell computed them
+    np.testing.assert_allclose(ours.vertices, full.vertices, rtol=0, atol=1e-12)
+    as_set = lambda s: {tuple(sorted(tri)) for tri in s.triangles.tolist()}  # noqa: E731
+    assert as_set(ours) == as_set(full)
+    np.testing.assert_array_equal(ours.nodes, full.nodes)

@@ -2,7 +2,8 @@
 
 Starts ``surgical_cut_node`` on a scene, waits for its first surface, runs
 ``surgical_cut_fake_tool`` along a scripted cut, stops the node with SIGINT and writes into
-``--out``: ``surface.png`` (the last ``tissue/mesh`` received over DDS, rendered),
+``--out``: ``surface.png`` (the last ``tissue/surface`` Marker received over DDS, rendered:
+the tissue on the left, the walls of the cuts alone on the right),
 ``timing.json`` (the node's whole-run stage timings) and ``timing.txt`` (the same as a table).
 Exits 0 on success, 2 for a bad scene or arguments, 1 when a process fails.
 """
@@ -55,22 +56,22 @@ def _table(summary: dict) -> str:
 
 
 class _Listener:
-    """A third process's view of the node: the latest tissue/mesh, over real DDS."""
+    """A third process's view of the node: the latest tissue/surface Marker, over real DDS."""
 
     def __init__(self):
         import rclpy
-        from shape_msgs.msg import Mesh
+        from visualization_msgs.msg import Marker
 
         from .qos import SURFACE_QOS
 
         self._rclpy = rclpy
         rclpy.init()
         self.node = rclpy.create_node("surgical_cut_demo")
-        self.mesh = None
-        self.node.create_subscription(Mesh, "tissue/mesh", self._on_mesh, SURFACE_QOS)
+        self.marker = None
+        self.node.create_subscription(Marker, "tissue/surface", self._on_marker, SURFACE_QOS)
 
-    def _on_mesh(self, msg):
-        self.mesh = msg
+    def _on_marker(self, msg):
+        self.marker = msg
 
     def spin_until(self, done, timeout_s: float) -> bool:
         end = time.monotonic() + timeout_s
@@ -78,11 +79,26 @@ class _Listener:
             self._rclpy.spin_once(self.node, timeout_sec=0.05)
         return done()
 
-    def arrays(self):
-        m = self.mesh
-        v = np.array([(p.x, p.y, p.z) for p in m.vertices], dtype=np.float64).reshape(-1, 3)
-        t = np.array([tri.vertex_indices for tri in m.triangles], dtype=np.int64).reshape(-1, 3)
-        return v, t
+    def picture(self) -> np.ndarray:
+        """The tissue (left) and the cut walls alone (right), as the node coloured them."""
+        from surgical_cut.render import render_surface
+
+        from .node import CUT_RGBA, TISSUE_RGBA
+
+        m = self.marker
+        points = np.array([(p.x, p.y, p.z) for p in m.points], dtype=np.float64).reshape(-1, 3)
+        rgb = np.array([(c.r, c.g, c.b) for c in m.colors], dtype=np.float64).reshape(-1, 3)
+        tris = np.arange(len(points)).reshape(-1, 3)
+        face_rgb = rgb.reshape(-1, 3, 3).mean(axis=1) if len(rgb) else \
+            np.tile(TISSUE_RGBA[:3], (len(tris), 1))
+        wall = np.linalg.norm(face_rgb - CUT_RGBA[:3], axis=1) < \
+            np.linalg.norm(face_rgb - TISSUE_RGBA[:3], axis=1)
+        left = render_surface(points, tris, width=800, height=560, face_rgb=face_rgb)
+        # the walls seen from both sides: each wall's two sides face opposite ways
+        walls = np.concatenate([tris[wall], tris[wall][:, ::-1]])
+        right = render_surface(points, walls, width=800, height=560, frame=points,
+                               face_rgb=np.tile(CUT_RGBA[:3], (len(walls), 1)))
+        return np.concatenate([left, right], axis=1)
 
     def close(self):
         self.node.destroy_node()
@@ -125,15 +141,15 @@ def main(argv=None) -> int:
     node = subprocess.Popen(node_cmd)
     tool = None
     try:
-        if not listener.spin_until(lambda: listener.mesh is not None or node.poll() is not None,
-                                   STARTUP_TIMEOUT_S) or listener.mesh is None:
+        if not listener.spin_until(lambda: listener.marker is not None or node.poll() is not None,
+                                   STARTUP_TIMEOUT_S) or listener.marker is None:
             print(f"surgical_cut_demo: error: the node published no surface "
                   f"(exit status {node.poll()})", file=sys.stderr)
             return 2 if node.poll() == 2 else 1
         print(f"surgical_cut_demo: node is up; tool runs '{args.trajectory}'", flush=True)
         tool = subprocess.Popen(tool_cmd)
         listener.spin_until(lambda: tool.poll() is not None, 3600.0)
-        listener.spin_until(lambda: False, 0.3)  # the node's last frames take the last poses
+        listener.spin_until(lambda: False, 0.5)  # the node's last frames take the last poses
         if tool.returncode != 0:
             print(f"surgical_cut_demo: error: fake tool exited with {tool.returncode}",
                   file=sys.stderr)
@@ -142,9 +158,9 @@ def main(argv=None) -> int:
         if node_status != 0 or not summary_path.is_file():
             print(f"surgical_cut_demo: error: node exited with {node_status}", file=sys.stderr)
             return 1
-        from surgical_cut.render import render_surface, save_png
+        from surgical_cut.render import save_png
 
-        png = save_png(render_surface(*listener.arrays()), out / "surface.png")
+        png = save_png(listener.picture(), out / "surface.png")
         summary = json.loads(summary_path.read_text())
         table = _table(summary)
         (out / "timing.txt").write_text(table)

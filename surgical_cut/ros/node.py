@@ -15,6 +15,7 @@ from array import array
 from collections import defaultdict, deque
 from pathlib import Path
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
@@ -35,6 +36,7 @@ from surgical_cut.timing import summarize
 from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS
 
 TISSUE_RGBA = (0.86, 0.48, 0.44, 1.0)
+CUT_RGBA = (0.55, 0.10, 0.12, 1.0)  # vertices of cut walls, so RViz shows where it was cut
 #: Stages of one timer callback in order: the simulation's, then the node's own.
 FRAME_STAGES = STAGES + ("encode", "publish", "frame")
 DEVICES_HELP = "'auto' (CUDA when present, else CPU), 'cpu' or 'cuda:N'"
@@ -184,10 +186,12 @@ class SurgicalCutNode(Node):
         if stats.surface_changed:
             t0 = time.perf_counter()
             vertices, triangles = self.sim.surface()
+            colors = np.tile(np.float32(TISSUE_RGBA), (len(vertices), 1))
+            colors[triangles[self.sim.cut_walls()].ravel()] = CUT_RGBA
             stamp_ns = self.get_clock().now().nanoseconds
             marker = encode_marker_triangles(vertices, triangles, stamp_ns=stamp_ns,
                                              frame_id=self.frame_id, ns="surgical_cut",
-                                             color_rgba=TISSUE_RGBA)
+                                             color_rgba=TISSUE_RGBA, vertex_colors=colors)
             mesh = encode_mesh(vertices, triangles)
             t1 = time.perf_counter()
             self.surface_pub.publish(marker)

@@ -14,7 +14,8 @@ import warp as wp
 from .grid import SparseGrid
 from .kernels import intersect_grid_edges, interpolate_surface_vertices, label_inside_points
 from .placement import DEFAULT_ALPHA
-from .surface import Surface, extract_surface
+from .surface import (Surface, assemble, cells_around_edges, extract_cells, extract_surface,
+                      replace_cells)
 
 __all__ = ["SplittingCubes", "CutStats"]
 
@@ -64,7 +65,8 @@ class SplittingCubes:
                               support_winding_number=True)
         self._insert_shape()
         self._initial = self.grid.copy()
-        self._refresh()
+        self._initial_patches = extract_surface(self.grid, alpha)
+        self._set_patches(self._initial_patches)
 
     # -- construction ------------------------------------------------------------------------
 
@@ -111,7 +113,8 @@ class SplittingCubes:
         t[miss] = 0.5
         n[miss] = 0.0
         n[miss, axis[miss]] = np.where(alive_low[miss], 1.0, -1.0)
-        g.add_cut_edges(low, axis, np.clip(t, T_MIN, 1 - T_MIN), n, alive_low, alive_high)
+        g.add_cut_edges(low, axis, np.clip(t, T_MIN, 1 - T_MIN), n, alive_low, alive_high,
+                        from_cut=False)
 
     # -- cutting -----------------------------------------------------------------------------
 
@@ -124,18 +127,25 @@ class SplittingCubes:
         tri = tri[area2 > 1e-12 * self.grid.cell ** 2]
         stats = CutStats()
         if len(tri):
-            self._cut(tri + _NUDGE * self.grid.cell, stats)
-        if stats.new_edges:
-            self._refresh()
+            new_low, new_axes = self._cut(tri + _NUDGE * self.grid.cell, stats)
+            if len(new_low):  # §6.3: re-triangulate the cells around the new cut edges
+                cells = cells_around_edges(self.grid, new_low, new_axes)
+                self._set_patches(replace_cells(
+                    self._patches, extract_cells(self.grid, cells, self.alpha), cells))
         stats.cells = self._surface.cells
         stats.nonmanifold_centres = self._surface.nonmanifold_centres
         return stats
 
-    def _cut(self, tri: np.ndarray, stats: CutStats) -> None:
+    def _cut(self, tri: np.ndarray, stats: CutStats) -> tuple[np.ndarray, np.ndarray]:
+        """Marks the grid edges the triangles cross; returns the newly cut (low keys, axes)."""
         g = self.grid
         lo = np.floor((tri.min(axis=1) - g.origin) / g.cell).astype(np.int64)
         hi = np.ceil((tri.max(axis=1) - g.origin) / g.cell).astype(np.int64)
         lo, hi = np.clip(lo, 0, g.dims - 1), np.clip(hi, 0, g.dims - 1)
+        per_triangle = np.prod(hi - lo + 1, axis=1)
+        union_lo, union_hi = lo.min(axis=0), hi.max(axis=0)
+        if np.prod(union_hi - union_lo + 1) <= 4 * per_triangle.sum():
+            lo, hi = union_lo[None], union_hi[None]  # one box: a blade sweep, a plane
         boxes = []
         for a, b in zip(lo, hi):
             ranges = [np.arange(a[k], b[k] + 1) for k in range(3)]
@@ -165,17 +175,19 @@ class SplittingCubes:
         stats.outside = int((~both).sum())
         stats.new_edges = int(both.sum())
         g.add_cut_edges(low[both], axis[both], np.clip(t[both], T_MIN, 1 - T_MIN), n[both],
-                        alive[both, 0], alive[both, 1])
+                        alive[both, 0], alive[both, 1], from_cut=True)
+        return low[both], axis[both]
 
     def reset(self) -> None:
         """Back to the initial surface: every cut undone."""
         self.grid = self._initial.copy()
-        self._refresh()
+        self._set_patches(self._initial_patches)
 
     # -- the surface -------------------------------------------------------------------------
 
-    def _refresh(self) -> None:
-        self._surface = extract_surface(self.grid, self.alpha)
+    def _set_patches(self, patches) -> None:
+        self._patches = patches
+        self._surface = assemble(patches)
         self._deformed = self._surface.vertices.astype(np.float32)
 
     @property

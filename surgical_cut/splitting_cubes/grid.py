@@ -32,6 +32,7 @@ class SparseGrid:
         self.keys = np.zeros(0, np.int64)
         self.t = np.zeros((0, 6), np.float32)
         self.normals = np.zeros((0, 6, 3), np.float32)
+        self.from_cut = np.zeros((0, 6), bool)
         self.alive = np.zeros(0, bool)
 
     # -- indexing ----------------------------------------------------------------------------
@@ -64,6 +65,7 @@ class SparseGrid:
         other = SparseGrid(self.origin, self.cell, self.dims)
         other.keys, other.t = self.keys.copy(), self.t.copy()
         other.normals, other.alive = self.normals.copy(), self.alive.copy()
+        other.from_cut = self.from_cut.copy()
         return other
 
     @property
@@ -88,7 +90,8 @@ class SparseGrid:
         return out
 
     def add_cut_edges(self, low_keys: np.ndarray, axes: np.ndarray, t: np.ndarray,
-                      normals: np.ndarray, alive_low: np.ndarray, alive_high: np.ndarray) -> None:
+                      normals: np.ndarray, alive_low: np.ndarray, alive_high: np.ndarray,
+                      from_cut: bool) -> None:
         """Marks edges (low node key, axis) as cut at ``t`` with ``normals``; edges already cut
         keep their crossing. New nodes take the given alive flags."""
         low_keys = np.asarray(low_keys, np.int64)
@@ -103,6 +106,7 @@ class SparseGrid:
         n = np.asarray(normals, np.float32)[fresh]
         self.t[lo, 2 * axes + 1], self.normals[lo, 2 * axes + 1] = t, n
         self.t[hi, 2 * axes], self.normals[hi, 2 * axes] = 1.0 - t, n
+        self.from_cut[lo, 2 * axes + 1] = self.from_cut[hi, 2 * axes] = from_cut
 
     def _insert(self, keys: np.ndarray, alive: np.ndarray) -> None:
         keys, first = np.unique(keys, return_index=True)
@@ -115,4 +119,5 @@ class SparseGrid:
         self.keys = merged[order]
         self.t = np.concatenate([self.t, np.full((n_new, 6), -1.0, np.float32)])[order]
         self.normals = np.concatenate([self.normals, np.zeros((n_new, 6, 3), np.float32)])[order]
+        self.from_cut = np.concatenate([self.from_cut, np.zeros((n_new, 6), bool)])[order]
         self.alive = np.concatenate([self.alive, np.asarray(alive)[first][new]])[order]

@@ -18,7 +18,8 @@ from .grid import SparseGrid
 from .lut import DEPENDENCE, FACE_SQUARE_EDGES, NONMANIFOLD_CENTRES, TRIANGLE_COUNTS, TRIANGLES
 from .placement import DEFAULT_ALPHA, place_centre_vertices, place_face_vertices
 
-__all__ = ["Surface", "extract_surface"]
+__all__ = ["Surface", "CellPatches", "extract_surface", "extract_cells", "replace_cells",
+           "assemble", "cells_around_edges"]
 
 _MIN_WEIGHT = 1e-3  # floor of an interpolation weight, so every dependency counts a little
 
@@ -30,6 +31,7 @@ class Surface:
     ``vertices`` [m] (V, 3) float64; ``triangles`` (T, 3) int32, oriented outwards;
     ``dependence`` (V, 8) int32 indices into ``nodes`` (-1 padding): the grid nodes each
     vertex follows; ``weights`` (V, 8) float32; ``nodes`` (D,) int64 grid keys;
+    ``cut_faces`` (T,) bool: triangles of cut walls (the rest is the initial surface);
     ``cells`` active cells; ``nonmanifold_centres`` centre vertices that are not disks
     (Fig. 4, bottom right: the mesh stays closed, but such a vertex is pinched).
     """
@@ -39,13 +41,34 @@ class Surface:
     dependence: np.ndarray
     weights: np.ndarray
     nodes: np.ndarray
+    cut_faces: np.ndarray
     cells: int
     nonmanifold_centres: int
 
 
-def _empty() -> Surface:
-    return Surface(np.zeros((0, 3)), np.zeros((0, 3), np.int32), np.zeros((0, 8), np.int32),
-                   np.zeros((0, 8), np.float32), np.zeros(0, np.int64), 0, 0)
+@dataclass
+class CellPatches:
+    """The triangles of a set of cells, with vertices named by global key.
+
+    Triangles: ``tri_cell`` (T,) cell keys, ``tri_keys`` (T, 3) vertex keys, ``tri_cut``
+    (T,) wall of a cut. Vertices, sorted by ``keys`` (U,): ``positions`` [m] (U, 3),
+    ``dep_nodes`` (U, 8) grid node keys (-1 padding), ``weights`` (U, 8), ``pinched`` (U,).
+    """
+
+    tri_cell: np.ndarray
+    tri_keys: np.ndarray
+    tri_cut: np.ndarray
+    keys: np.ndarray
+    positions: np.ndarray
+    dep_nodes: np.ndarray
+    weights: np.ndarray
+    pinched: np.ndarray
+
+    @staticmethod
+    def empty() -> "CellPatches":
+        return CellPatches(np.zeros(0, np.int64), np.zeros((0, 3), np.int64), np.zeros(0, bool),
+                           np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 8), np.int64),
+                           np.zeros((0, 8), np.float32), np.zeros(0, bool))
 
 
 def _face_frames():
@@ -57,16 +80,27 @@ def _face_frames():
 _FACE_UV, _FACE_ORIGIN = _face_frames()
 
 
-def extract_surface(grid: SparseGrid, alpha: float = DEFAULT_ALPHA) -> Surface:
-    """Triangulates every cell around a cut edge; only corners inside the body emit."""
-    low, axes, _, _ = grid.cut_edges()
-    if low.size == 0:
-        return _empty()
-    # the four cells around each cut edge
-    other = np.array([[b for b in range(3) if b != a] for a in range(3)])[axes]
-    cells = np.unique(np.concatenate([
+def cells_around_edges(grid: SparseGrid, low: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Keys of the four cells around each edge (low node key, axis), unique and sorted."""
+    other = np.array([[b for b in range(3) if b != a] for a in range(3)])[np.asarray(axes)]
+    return np.unique(np.concatenate([
         low - db * grid.strides[other[:, 0]] - dc * grid.strides[other[:, 1]]
         for db in (0, 1) for dc in (0, 1)]))
+
+
+def extract_surface(grid: SparseGrid, alpha: float = DEFAULT_ALPHA) -> CellPatches:
+    """Triangulates every cell around a cut edge."""
+    low, axes, _, _ = grid.cut_edges()
+    if low.size == 0:
+        return CellPatches.empty()
+    return extract_cells(grid, cells_around_edges(grid, low, axes), alpha)
+
+
+def extract_cells(grid: SparseGrid, cells: np.ndarray, alpha: float = DEFAULT_ALPHA) -> CellPatches:
+    """Triangulates the given cells (keys of their low corners); only corners inside the body
+    emit. Cells outside the table's reach (no cut edge) give nothing."""
+    if len(cells) == 0:
+        return CellPatches.empty()
     corner_keys = cells[:, None] + cube.CORNER_OFFSETS @ grid.strides  # (C, 8)
     idx = grid.lookup(corner_keys)
     stored = idx >= 0
@@ -82,14 +116,20 @@ def extract_surface(grid: SparseGrid, alpha: float = DEFAULT_ALPHA) -> Surface:
     # emitted triangles, as (cell, local vertex) pairs
     counts = np.where(alive, TRIANGLE_COUNTS[config], 0)  # (C, 8)
     cell_of, corner_of = np.nonzero(counts)
+    if cell_of.size == 0:
+        return CellPatches.empty()
     local = TRIANGLES[config[cell_of], corner_of]  # (P, 6, 3)
     rows = np.arange(6)[None, :] < counts[cell_of, corner_of][:, None]
     tri_cell = np.repeat(cell_of, 6)[rows.ravel()]
     tri_local = local.reshape(-1, 3)[rows.ravel()].astype(np.int64)  # (T, 3)
+    # a triangle belongs to the wall of its one edge vertex's crossing
+    e_local = tri_local.min(axis=1)  # edge vertices have the smallest local ids
+    e_corner = cube.EDGES[e_local // 2, e_local % 2]
+    e_slot = 2 * cube.EDGE_AXIS[e_local // 2] + (1 - e_local % 2)
+    tri_cut = grid.from_cut[idx[tri_cell, e_corner], e_slot]
 
     keys = _vertex_keys(cells, grid)[tri_cell[:, None], tri_local]  # (T, 3)
-    unique, first, inverse = np.unique(keys.ravel(), return_index=True, return_inverse=True)
-    triangles = inverse.reshape(-1, 3).astype(np.int32)
+    unique, first = np.unique(keys.ravel(), return_index=True)
     rep_cell = np.repeat(tri_cell, 3)[first]
     rep_local = tri_local.ravel()[first]
 
@@ -98,9 +138,8 @@ def extract_surface(grid: SparseGrid, alpha: float = DEFAULT_ALPHA) -> Surface:
 
     sel = np.flatnonzero(kind == 0)  # edge vertices: at the crossing
     e = rep_local[sel] // 2
-    t = t_edge[rep_cell[sel], e]
     pos[sel] = cube.CORNER_OFFSETS[cube.EDGES[e, 0]]
-    pos[sel, cube.EDGE_AXIS[e]] += t
+    pos[sel, cube.EDGE_AXIS[e]] += t_edge[rep_cell[sel], e]
 
     sel = np.flatnonzero(kind == 1)  # face vertices
     f = (rep_local[sel] - 24) // 4
@@ -119,22 +158,52 @@ def extract_surface(grid: SparseGrid, alpha: float = DEFAULT_ALPHA) -> Surface:
     edge_pts[:, np.arange(12), cube.EDGE_AXIS] += np.clip(t_edge[rep_cell[sel]], 0, 1)
     pos[sel] = place_centre_vertices(edge_pts, n_edge[rep_cell[sel]], valid, alpha)
 
-    vertices = grid.position(cells[rep_cell]) + grid.cell * pos
-
     # dependences: the corners of each vertex's component, weighted trilinearly at rest
     masks = DEPENDENCE[config[rep_cell], rep_local].astype(np.int64)
-    member = (masks[:, None] >> np.arange(8)) & 1  # (V, 8)
+    member = ((masks[:, None] >> np.arange(8)) & 1) == 1  # (U, 8)
     off = cube.CORNER_OFFSETS[None].astype(float)
     tri_w = np.prod(np.where(off == 1, pos[:, None], 1.0 - pos[:, None]), axis=2)
-    dep_keys = np.where(member == 1, corner_keys[rep_cell], -1)
-    nodes, dep_inverse = np.unique(dep_keys[member == 1], return_inverse=True)
-    dependence = np.full(member.shape, -1, np.int32)
-    dependence[member == 1] = dep_inverse
-    weights = np.where(member == 1, np.maximum(tri_w, _MIN_WEIGHT), 0.0).astype(np.float32)
+    pinched = np.zeros(len(unique), bool)
+    pinched[sel] = (NONMANIFOLD_CENTRES[config[rep_cell[sel]]].astype(np.int64)
+                    >> (rep_local[sel] - 48)) & 1 == 1
+    return CellPatches(
+        tri_cell=cells[tri_cell], tri_keys=keys, tri_cut=tri_cut, keys=unique,
+        positions=grid.position(cells[rep_cell]) + grid.cell * pos,
+        dep_nodes=np.where(member, corner_keys[rep_cell], -1),
+        weights=np.where(member, np.maximum(tri_w, _MIN_WEIGHT), 0.0).astype(np.float32),
+        pinched=pinched)
 
-    centre_masks = NONMANIFOLD_CENTRES[config[rep_cell[kind == 2]]].astype(np.int64)
-    pinched = int(((centre_masks >> (rep_local[kind == 2] - 48)) & 1).sum())
-    return Surface(vertices, triangles, dependence, weights, nodes, len(cells), pinched)
+
+def replace_cells(old: CellPatches, new: CellPatches, cells: np.ndarray) -> CellPatches:
+    """``old`` with the triangles of ``cells`` replaced by ``new`` (re-extracted cells);
+    vertices that ``new`` recomputed take its values, unused ones are dropped."""
+    keep = ~np.isin(old.tri_cell, cells)
+    tri_keys = np.concatenate([old.tri_keys[keep], new.tri_keys])
+    used = np.unique(tri_keys)
+    # new values first, so that np.unique's first occurrence is the recomputed one
+    keys = np.concatenate([new.keys, old.keys])
+    _, first = np.unique(keys, return_index=True)
+    pick = first[np.searchsorted(np.unique(keys), used)]
+
+    def take(a, b):
+        return np.concatenate([a, b])[pick]
+
+    return CellPatches(np.concatenate([old.tri_cell[keep], new.tri_cell]), tri_keys,
+                       np.concatenate([old.tri_cut[keep], new.tri_cut]), used,
+                       take(new.positions, old.positions), take(new.dep_nodes, old.dep_nodes),
+                       take(new.weights, old.weights), take(new.pinched, old.pinched))
+
+
+def assemble(patches: CellPatches) -> Surface:
+    """The indexed surface of a set of cell patches."""
+    p = patches
+    triangles = np.searchsorted(p.keys, p.tri_keys).astype(np.int32).reshape(-1, 3)
+    member = p.dep_nodes >= 0
+    nodes, inverse = np.unique(p.dep_nodes[member], return_inverse=True)
+    dependence = np.full(p.dep_nodes.shape, -1, np.int32)
+    dependence[member] = inverse
+    return Surface(p.positions, triangles, dependence, p.weights, nodes, p.tri_cut,
+                   len(np.unique(p.tri_cell)), int(p.pinched.sum()))
 
 
 def _vertex_keys(cells: np.ndarray, grid: SparseGrid) -> np.ndarray:
