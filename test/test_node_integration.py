@@ -58,9 +58,14 @@ def test_fake_tool_drives_node_and_a_client_receives_the_surface(
         assert tool.returncode == 0, tool.stderr.read()
         n_diag = len(got["diagnostics"])  # a status of frames after the last pose
         assert spin_until(client, lambda: len(got["diagnostics"]) > n_diag + 1, 10.0)
-        # the last Marker and Mesh of one frame (they travel on two topics)
-        assert spin_until(client, lambda: 3 * len(got["mesh"].triangles) ==
-                          len(got["surface"].points), 10.0)
+        # the last Marker, Mesh and status of one frame (they travel on three topics)
+
+        def settled():
+            last = dict((kv.key, kv.value) for kv in got["diagnostics"][-1].status[0].values)
+            n = len(got["mesh"].triangles)
+            return 3 * n == len(got["surface"].points) and last["triangles"] == str(n)
+
+        assert spin_until(client, settled, 10.0)
 
         # the surface: a triangle list inside the scene, the mesh closed
         bounds = load_scene(default_scene_path()).bounds
