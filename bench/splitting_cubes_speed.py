@@ -87,14 +87,18 @@ def run(device: str) -> dict:
     cell = 0.002
     v, t = _box(SIZE, cell / 4)
     body = SplittingCubes(v, t, cell, device=device)
-    per_cut, touched = [], 0
+    per_cut, new_edges, touched = [], [], 0
     for sweep in _blade_sweeps(90, cell):
         t0 = time.perf_counter()
         stats = body.cut(sweep)
         wp.synchronize()
         per_cut.append(time.perf_counter() - t0)
+        new_edges.append(stats.new_edges)
         touched += 4 * stats.new_edges
+    cutting = [s for s, n in zip(per_cut, new_edges) if n]
     cuts = {"cuts": len(per_cut), "median_ms": statistics.median(per_cut) * 1e3,
+            "cutting_median_ms": statistics.median(cutting) * 1e3 if cutting else 0.0,
+            "cutting": len(cutting),
             "max_ms": max(per_cut) * 1e3, "touched": touched,
             "cells_per_s": touched / sum(per_cut), "triangles": len(body.surface()[1])}
     print(f"incremental: {cuts['median_ms']:.2f} ms per cut (median), "
@@ -130,10 +134,13 @@ def write(result: dict, device: str, machine: str) -> Path:
         "## Incremental cuts (default block, 2 mm cells)",
         "",
         f"{c['cuts']} blade sweeps of one frame each: median {c['median_ms']:.2f} ms per cut "
-        f"(max {c['max_ms']:.2f} ms), {c['touched']:,} cells touched, "
+        f"(max {c['max_ms']:.2f} ms); the {c['cutting']} that cut new grid edges: median "
+        f"{c['cutting_median_ms']:.2f} ms; {c['touched']:,} cells touched, "
         f"{c['cells_per_s']:,.0f} cells touched per second; {c['triangles']:,} triangles after.",
-        "Each cut currently re-triangulates the whole surface on the host (numpy), so its cost "
-        "follows the surface size, not the cells touched.",
+        "A cut re-triangulates only the cells around its new cut edges (§6.3), on the host "
+        "(numpy); re-indexing the whole surface after it still follows the surface size. "
+        "Sweeps that cut no new grid edge (most of them: the blade advances 1/3 mm a frame "
+        "through 2 mm cells) cost only the ray casts.",
     ]
     path.write_text("\n".join(lines) + "\n")
     return path
