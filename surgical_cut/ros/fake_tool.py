@@ -20,13 +20,12 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.exceptions import NameValidationException, ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from surgical_cut import SceneError, default_scene_path, load_scene
+from surgical_cut import default_scene_path, load_scene
 from surgical_cut.trajectories import TRAJECTORIES, make_trajectory
 
+from .console import run_node
 from .qos import FAKE_TOOL_QOS
 
 
@@ -96,21 +95,7 @@ class FakeToolNode(Node):
 
 def main(args=None) -> int:
     """Console script; exits 0 when the trajectory is done, 2 for unusable parameters."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = FakeToolNode()
-        node.run()
-    except (SceneError, ValueError, ParameterException, NameValidationException) as exc:
-        print(f"surgical_cut_fake_tool: error: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node("surgical_cut_fake_tool", FakeToolNode, FakeToolNode.run, args)
 
 
 if __name__ == "__main__":

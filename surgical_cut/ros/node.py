@@ -20,8 +20,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
-from rclpy.exceptions import NameValidationException, ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from shape_msgs.msg import Mesh
 from std_srvs.srv import Trigger
@@ -29,10 +27,11 @@ from visualization_msgs.msg import Marker
 
 from msg_adapters import (DiagnosticStatus, PoseValidator, encode_diagnostics,
                           encode_marker_triangles, encode_mesh)
-from surgical_cut import SceneError, Simulation, default_scene_path, load_scene
+from surgical_cut import Simulation, default_scene_path, load_scene
 from surgical_cut.simulation import STAGES
 from surgical_cut.timing import summarize
 
+from .console import run_node
 from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS
 
 TISSUE_RGBA = (0.86, 0.48, 0.44, 1.0)
@@ -272,22 +271,8 @@ class SurgicalCutNode(Node):
 
 def main(args=None) -> int:
     """Console script: runs the node until Ctrl-C or SIGTERM; exits 2 for unusable settings."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SurgicalCutNode()
-        rclpy.spin(node)
-    except (SceneError, ParameterValueError, ParameterException, NameValidationException) as exc:
-        print(f"surgical_cut_node: error: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.write_summary()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node("surgical_cut_node", SurgicalCutNode, rclpy.spin, args,
+                    finish=SurgicalCutNode.write_summary)
 
 
 if __name__ == "__main__":
