@@ -9,10 +9,10 @@ The public, ROS-free Python API::
     verts, tris = sim.surface()
 
 Stages with no work in a frame are skipped and do not appear in ``FrameStats.timings``.
-The surface is the splitting-cubes surface of the scene's shape and of every cut so far.
-The blade sweep, occlusion and solver stages are filled in by later subsystems without
-changing these signatures; until the solver exists the body does not deform, so world and
-rest space coincide.
+The surface is the splitting-cubes surface of the scene's shape and of every cut so far;
+the blade cuts along its sweep between consecutive poses. The occlusion, model and solver
+stages are filled in by later subsystems without changing these signatures; until the
+solver exists the body does not deform, so world and rest space coincide.
 """
 
 from __future__ import annotations
@@ -35,6 +35,9 @@ __all__ = ["Simulation", "FrameStats", "ToolPose", "CutStats", "resolve_device"]
 #: Primitives are triangulated this much finer than the grid before they are inserted, so
 #: that the input polyhedron's own error stays well below the grid's.
 PRIMITIVE_REFINEMENT = 4
+
+#: Longest travel of the blade's faster end in one quad of its sweep, in grid cells.
+SWEEP_STEP_CELLS = 0.5
 
 #: Stage names in frame order; the ROS node appends "encode" and "publish".
 STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface")
@@ -102,7 +105,7 @@ class Simulation:
         self.body = SplittingCubes(*shape_surface(scene, edge_length=edge), cell,
                                    device=self.device)
         self._queue: deque[ToolPose] = deque()
-        self.reset()
+        self._restart()
 
     # -- input -------------------------------------------------------------------------------
 
@@ -152,7 +155,7 @@ class Simulation:
             tool = self.scene.tool
             sweep = blade_sweep(np.array([p.position for p in path]),
                                 np.array([p.quat_xyzw for p in path]), tool.blade_start,
-                                tool.blade_end, 0.5 * self.scene.resolution.grid_cell)
+                                tool.blade_end, SWEEP_STEP_CELLS * self.scene.resolution.grid_cell)
             stats.cut = self.cut(sweep)
             stats.timings["cut"] = time.perf_counter() - t0
 
@@ -200,12 +203,15 @@ class Simulation:
         return stats
 
     def reset(self) -> None:
-        """Back to the rest shape at time 0, with no queued poses."""
+        """Back to the uncut rest shape at time 0, with no queued poses."""
+        self.body.reset()
+        self._restart()
+
+    def _restart(self) -> None:
         self._queue.clear()
         self.time = 0.0
         self.frame = 0
         self.tool_pose: ToolPose | None = None
-        self.body.reset()
         self._surface_dirty = True
 
     @property

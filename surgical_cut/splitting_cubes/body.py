@@ -24,7 +24,7 @@ _PAD = 2  # cells of empty grid around the body
 # Cut triangles are moved by this tiny offset [cells] before they meet the grid: a symbolic
 # perturbation, so a cut exactly through nodes, along edges or on a grid plane falls on one
 # definite side of them (its direction is in no grid plane or common cut plane).
-_NUDGE = 1e-5 * np.array([0.5773503, 0.7071068, 0.9128709]) / 1.2749
+_NUDGE = 1e-5 * np.array([1.0, np.sqrt(2.0), np.sqrt(3.0)]) / np.sqrt(6.0)
 
 
 @dataclass

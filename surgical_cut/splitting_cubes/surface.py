@@ -181,9 +181,8 @@ def replace_cells(old: CellPatches, new: CellPatches, cells: np.ndarray) -> Cell
     tri_keys = np.concatenate([old.tri_keys[keep], new.tri_keys])
     used = np.unique(tri_keys)
     # new values first, so that np.unique's first occurrence is the recomputed one
-    keys = np.concatenate([new.keys, old.keys])
-    _, first = np.unique(keys, return_index=True)
-    pick = first[np.searchsorted(np.unique(keys), used)]
+    known, first = np.unique(np.concatenate([new.keys, old.keys]), return_index=True)
+    pick = first[np.searchsorted(known, used)]
 
     def take(a, b):
         return np.concatenate([a, b])[pick]
