@@ -78,7 +78,7 @@ class FrameStats:
     ``timings``: seconds per stage that ran this frame (see ``STAGES``); ``poses``: tool poses
     consumed; ``cut``: what the blade's sweep did (None when the tool did not move);
     ``surface_changed``: whether :meth:`Simulation.surface` differs from the last frame;
-    ``triangles`` and ``phyxels``: counts (phyxels are 0 until the meshless solver exists).
+    ``triangles``: the surface's triangle count after the frame.
     """
 
     timings: dict[str, float] = field(default_factory=dict)
@@ -86,7 +86,6 @@ class FrameStats:
     cut: CutStats | None = None
     surface_changed: bool = False
     triangles: int = 0
-    phyxels: int = 0
 
 
 class Simulation:

@@ -2,6 +2,7 @@
 
 import time
 
+import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 
@@ -42,6 +43,17 @@ def test_status_counts_poses_and_reports_stages(node):
     assert values["poses_rejected_non_unit_quaternion"] == "1"
     assert values["triangles"] == "17600"
     assert {"frame_ms_median", "poses_ms_p95", "encode_ms_max", "publish_ms_median"} <= set(values)
+    assert values["cut_edges"] == "0" and values["nonmanifold_centres"] == "0"
+
+
+def test_status_counts_what_the_blade_cut(node):
+    for y in np.linspace(-0.03, 0.0, 40):  # the blade enters the side
+        m = _pose(0.0)
+        m.pose.position.y, m.pose.position.z = y, 0.0
+        node._on_pose(m)
+    node._on_frame()
+    values = dict(node.diagnostic_status().values)
+    assert int(values["cut_edges"]) > 0
 
 
 def test_frames_over_budget_raise_a_warning(node, monkeypatch):

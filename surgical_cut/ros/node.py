@@ -12,7 +12,7 @@ import math
 import sys
 import time
 from array import array
-from collections import defaultdict, deque
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -139,8 +139,8 @@ class SurgicalCutNode(Node):
         self._window_frames = self._window_missed = self._window_poses = 0
         self._run: dict[str, array] = defaultdict(lambda: array("d"))  # whole run, for the summary
         self._run_start = time.monotonic()
-        self._frame_starts: deque[float] = deque(maxlen=2)
         self.frames = 0
+        self._cut_totals = {"cut_edges": 0, "cut_edges_already_cut": 0}
         self.get_logger().info(
             f"scene {self.scene.source} on {self.sim.device}: {len(self.sim.surface()[1])} "
             f"surface triangles, {self.frame_rate:g} frames/s; poses on "
@@ -182,6 +182,9 @@ class SurgicalCutNode(Node):
         start = time.perf_counter()
         stats = self.sim.step(1.0 / self.frame_rate)
         timings = dict(stats.timings)
+        if stats.cut is not None:
+            self._cut_totals["cut_edges"] += stats.cut.new_edges
+            self._cut_totals["cut_edges_already_cut"] += stats.cut.already_cut
         if stats.surface_changed:
             t0 = time.perf_counter()
             vertices, triangles = self.sim.surface()
@@ -219,8 +222,10 @@ class SurgicalCutNode(Node):
             ("frames_over_budget", str(self._window_missed)),
             ("phyxels", str(self.sim.phyxel_count)),
             ("triangles", str(len(self.sim.surface()[1]))),
+            ("nonmanifold_centres", str(self.sim.body.rest_surface.nonmanifold_centres)),
             ("poses_accepted", str(self.poses.accepted)),
         ]
+        values += [(k, str(v)) for k, v in self._cut_totals.items()]
         values += [(f"poses_rejected_{reason}", str(n)) for reason, n in
                    sorted(self.poses.rejected.items())]
         for stage, s in self._summarize(self._window).items():
