@@ -272,7 +272,7 @@ def test_incremental_update_equals_a_full_extraction():
     for _ in range(6):
         body.cut(plane_triangles(rng.uniform(-0.02, 0.02, 3), rng.normal(size=3), 0.01))
     ours = body.rest_surface
-    full = assemble(extract_surface(body.grid))
+    full = assemble(extract_surface(body.grid, device="cpu"))
     # the same vertices; their last bits depend on which cell computed them
     np.testing.assert_allclose(ours.vertices, full.vertices, rtol=0, atol=1e-12)
     as_set = lambda s: {tuple(sorted(tri)) for tri in s.triangles.tolist()}  # noqa: E731

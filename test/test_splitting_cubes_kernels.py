@@ -108,3 +108,53 @@ def test_interpolation_reproduces_an_affine_field_exactly():
     out = _interpolate(rest, dep, w, node_rest, node_rest @ g.T + c,
                        np.broadcast_to(g, (10, 3, 3)).copy())
     np.testing.assert_allclose(out, rest + rest @ g.T + c, atol=1e-5)
+
+
+def _random_unit(rng, shape):
+    n = rng.normal(size=shape + (3,))
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_face_placement_matches_its_oracle(seed):
+    from surgical_cut.splitting_cubes.placement import place_face_vertices
+
+    rng = np.random.default_rng(seed)
+    m = 400
+    t = rng.uniform(0.05, 0.95, size=(m, 4))
+    t[rng.random((m, 4)) < 0.5] = -1.0  # every class A-F occurs
+    normals = _random_unit(rng, (m, 4))
+    normals[: m // 4] = [1.0, 0.0, 0.0]  # cuts parallel to some faces
+    axes = np.array([[1, 2], [0, 2], [0, 1]])[rng.integers(0, 3, m)]
+    got = place_face_vertices(t, normals, axes)
+    want = oracle.place_face_vertices(t, normals, axes)
+    np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_centre_placement_matches_its_oracle(seed):
+    from surgical_cut.splitting_cubes.placement import place_centre_vertices
+
+    rng = np.random.default_rng(10 + seed)
+    m = 300
+    points = rng.random((m, 12, 3))
+    normals = _random_unit(rng, (m, 12))
+    normals[: m // 3] = normals[: m // 3, :1]  # planar components: one normal
+    valid = rng.random((m, 12)) < 0.4
+    valid[:, 0] = True
+    got = place_centre_vertices(points, normals, valid)
+    want = oracle.place_centre_vertices(points, normals, valid)
+    np.testing.assert_allclose(got, want, atol=1e-7)
+
+
+def test_centre_of_a_plane_lies_on_it():
+    """Invariant: crossings of one plane n.x = c give a centre on that plane."""
+    from surgical_cut.splitting_cubes.placement import place_centre_vertices
+
+    n = np.array([0.3, 0.4, 0.866])
+    n /= np.linalg.norm(n)
+    rng = np.random.default_rng(4)
+    pts = rng.random((1, 12, 3))
+    pts -= (pts @ n - 0.6)[..., None] * n  # project onto the plane
+    x = place_centre_vertices(pts, np.broadcast_to(n, (1, 12, 3)), np.ones((1, 12), bool))
+    assert x[0] @ n == pytest.approx(0.6, abs=1e-9)

@@ -1,7 +1,8 @@
 """A body held by splitting cubes: the initial surface as one big cut (§8), then any cuts.
 
-Kernels (inside labels, grid-edge crossings, interpolation) run on the Warp device; the
-table look-up and vertex placement run vectorised in numpy on the host.
+Kernels (inside labels, grid-edge crossings, vertex placement, interpolation) run on the
+Warp device; the node store, the table look-up and the welding of vertices run vectorised
+in numpy on the host.
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ class SplittingCubes:
                               support_winding_number=True)
         self._insert_shape()
         self._initial = self.grid.copy()
-        self._initial_patches = extract_surface(self.grid, alpha)
+        self._initial_patches = extract_surface(self.grid, alpha, device)
         self._set_patches(self._initial_patches)
 
     # -- construction ------------------------------------------------------------------------
@@ -131,7 +132,8 @@ class SplittingCubes:
             if len(new_low):  # §6.3: re-triangulate the cells around the new cut edges
                 cells = cells_around_edges(self.grid, new_low, new_axes)
                 self._set_patches(replace_cells(
-                    self._patches, extract_cells(self.grid, cells, self.alpha), cells))
+                    self._patches, extract_cells(self.grid, cells, self.alpha, self.device),
+                    cells))
         stats.cells = self._surface.cells
         stats.nonmanifold_centres = self._surface.nonmanifold_centres
         return stats

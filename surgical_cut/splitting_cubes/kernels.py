@@ -67,3 +67,195 @@ def interpolate_surface_vertices(rest: wp.array(dtype=wp.vec3),
             acc += w * (node_u[j] + node_grad[j] * (x - node_rest[j]))
             total += w
     deformed[v] = x + acc / total
+
+
+# -- vertex placement (§6.1; the rules are described in placement.py) ---------------------------
+
+INSET = wp.constant(1.0e-3)  # [cell] distance kept from the faces and edges of the cell
+
+
+@wp.func
+def compute_square_point(e: int, t: wp.float64) -> wp.vec2d:
+    """Point at fraction t on square edge e (lut_generator.SQUARE_EDGES), face coordinates."""
+    if e < 2:
+        return wp.vec2d(t, wp.float64(e))
+    return wp.vec2d(wp.float64(e - 2), t)
+
+
+@wp.func
+def compute_inward(e: int) -> wp.vec2d:
+    if e == 0:
+        return wp.vec2d(wp.float64(0.0), wp.float64(1.0))
+    if e == 1:
+        return wp.vec2d(wp.float64(0.0), wp.float64(-1.0))
+    if e == 2:
+        return wp.vec2d(wp.float64(1.0), wp.float64(0.0))
+    return wp.vec2d(wp.float64(-1.0), wp.float64(0.0))
+
+
+@wp.func
+def compute_cross2(a: wp.vec2d, b: wp.vec2d) -> wp.float64:
+    return a[0] * b[1] - a[1] * b[0]
+
+
+@wp.func
+def compute_tangent(e: int, n: wp.vec3d, u: int, v: int) -> wp.vec2d:
+    """Unit tangent of the cut in the face, into the face; the inward direction when the cut
+    is parallel to the face."""
+    d = wp.vec2d(-n[v], n[u])
+    length = wp.length(d)
+    inward = compute_inward(e)
+    if length <= wp.float64(1.0e-6):
+        return inward
+    d = d / length
+    if wp.dot(d, inward) < wp.float64(0.0):
+        d = -d
+    return d
+
+
+@wp.func
+def compute_exit_distance(p: wp.vec2d, d: wp.vec2d) -> wp.float64:
+    s = wp.float64(1.0e30)
+    for k in range(2):
+        if d[k] > wp.float64(1.0e-12):
+            s = wp.min(s, (wp.float64(1.0) - p[k]) / d[k])
+        elif d[k] < wp.float64(-1.0e-12):
+            s = wp.min(s, -p[k] / d[k])
+    return s
+
+
+@wp.func
+def compute_two_point_rule(p1: wp.vec2d, d1: wp.vec2d, n1: wp.vec3d, p2: wp.vec2d,
+                           d2: wp.vec2d, n2: wp.vec3d, alpha: wp.float64) -> wp.vec2d:
+    """Classes C and D: tangent intersection, clamped, then the Bezier midpoint unless sharp."""
+    cross = compute_cross2(d1, d2)
+    x = wp.float64(0.5) * (p1 + p2)
+    if wp.abs(cross) > wp.float64(1.0e-6):
+        x = p1 + (compute_cross2(p2 - p1, d2) / cross) * d1
+    zero, one = wp.float64(0.0), wp.float64(1.0)
+    if x[0] < zero or x[0] > one or x[1] < zero or x[1] > one:
+        clamped = wp.vec2d(wp.clamp(x[0], zero, one), wp.clamp(x[1], zero, one))
+        x = (clamped + p1 + p2) / wp.float64(3.0)
+    cos = wp.min(wp.abs(wp.dot(n1, n2)), one)
+    if wp.acos(cos) <= alpha:
+        x = wp.float64(0.25) * p1 + wp.float64(0.5) * x + wp.float64(0.25) * p2
+    return x
+
+
+@wp.kernel
+def place_face_vertices(t: wp.array2d(dtype=wp.float64), normals: wp.array2d(dtype=wp.vec3d),
+                        axes_uv: wp.array2d(dtype=wp.int32), alpha: wp.float64,
+                        out: wp.array(dtype=wp.vec2d)):
+    """Face vertex of each face from its 4 square edges' crossings t (-1: not cut), (M, 4),
+    and 3-D unit normals (M, 4); output in the face's (u, v) cell coordinates."""
+    i = wp.tid()
+    u, v = axes_uv[i, 0], axes_uv[i, 1]
+    count = int(0)
+    first, second, third = int(-1), int(-1), int(-1)
+    for e in range(4):
+        if t[i, e] >= wp.float64(0.0):
+            if first < 0:
+                first = e
+            elif second < 0:
+                second = e
+            elif third < 0:
+                third = e
+            count += 1
+    half = wp.float64(0.5)
+    x = wp.vec2d(half, half)
+    if count == 1:
+        p = compute_square_point(first, wp.clamp(t[i, first], wp.float64(0.0), wp.float64(1.0)))
+        d = compute_tangent(first, normals[i, first], u, v)
+        if wp.dot(d, compute_inward(first)) <= wp.float64(1.0e-3):
+            d = compute_inward(first)
+        x = p + half * compute_exit_distance(p, d) * d
+    elif count == 2 or count == 3:
+        ea, eb = first, second
+        if count == 3:  # the opposite pair, (0, 1) or (2, 3), then the third edge
+            if t[i, 0] >= wp.float64(0.0) and t[i, 1] >= wp.float64(0.0):
+                ea, eb = 0, 1
+            else:
+                ea, eb = 2, 3
+        pa = compute_square_point(ea, wp.clamp(t[i, ea], wp.float64(0.0), wp.float64(1.0)))
+        pb = compute_square_point(eb, wp.clamp(t[i, eb], wp.float64(0.0), wp.float64(1.0)))
+        x = compute_two_point_rule(pa, compute_tangent(ea, normals[i, ea], u, v), normals[i, ea],
+                                   pb, compute_tangent(eb, normals[i, eb], u, v), normals[i, eb],
+                                   alpha)
+        if count == 3:
+            e3 = first + second + third - ea - eb
+            p3 = compute_square_point(e3, wp.clamp(t[i, e3], wp.float64(0.0), wp.float64(1.0)))
+            d3 = compute_tangent(e3, normals[i, e3], u, v)
+            best, best_a = x, wp.float64(1.0e30)
+            for side in range(2):
+                a_end = pa
+                if side == 1:
+                    a_end = pb
+                seg = x - a_end
+                cross = compute_cross2(d3, seg)
+                if wp.abs(cross) > wp.float64(1.0e-6):
+                    a = compute_cross2(a_end - p3, seg) / cross
+                    hit = p3 + a * d3
+                    s = wp.dot(hit - a_end, seg) / wp.max(wp.dot(seg, seg), wp.float64(1.0e-12))
+                    if a > wp.float64(1.0e-9) and s >= wp.float64(0.0) and s <= wp.float64(1.0) \
+                            and a < best_a:
+                        best, best_a = hit, a
+            x = best
+    elif count == 4:
+        p0 = compute_square_point(0, wp.clamp(t[i, 0], wp.float64(0.0), wp.float64(1.0)))
+        p1 = compute_square_point(1, wp.clamp(t[i, 1], wp.float64(0.0), wp.float64(1.0)))
+        p2 = compute_square_point(2, wp.clamp(t[i, 2], wp.float64(0.0), wp.float64(1.0)))
+        p3 = compute_square_point(3, wp.clamp(t[i, 3], wp.float64(0.0), wp.float64(1.0)))
+        cross = compute_cross2(p1 - p0, p3 - p2)
+        x = wp.float64(0.25) * (p0 + p1 + p2 + p3)
+        if wp.abs(cross) > wp.float64(1.0e-6):
+            x = p0 + (compute_cross2(p2 - p0, p3 - p2) / cross) * (p1 - p0)
+    lo, hi = wp.float64(INSET), wp.float64(1.0) - wp.float64(INSET)
+    out[i] = wp.vec2d(wp.clamp(x[0], lo, hi), wp.clamp(x[1], lo, hi))
+
+
+@wp.kernel
+def place_centre_vertices(points: wp.array2d(dtype=wp.vec3d), normals: wp.array2d(dtype=wp.vec3d),
+                          valid: wp.array2d(dtype=wp.int32), alpha: wp.float64,
+                          out: wp.array(dtype=wp.vec3d)):
+    """Centre vertex of each cell component from its edge crossings (M, 12) in cell units:
+    the rank-truncated least-squares intersection of their tangent planes around their mean
+    (eigenvalues of A^T A below 1% of the largest dropped: singular values below 10%),
+    clamped into the cell, then the Bezier midpoint with the mean unless the normals make a
+    sharp angle."""
+    i = wp.tid()
+    zero, one = wp.float64(0.0), wp.float64(1.0)
+    mean = wp.vec3d()
+    n = zero
+    for k in range(12):
+        if valid[i, k] != 0:
+            mean += points[i, k]
+            n += one
+    mean = mean / wp.max(n, one)
+    ata = wp.mat33d()
+    atr = wp.vec3d()
+    min_cos = one
+    for k in range(12):
+        if valid[i, k] != 0:
+            nk = normals[i, k]
+            ata += wp.outer(nk, nk)
+            atr += nk * wp.dot(nk, points[i, k] - mean)
+            for j in range(12):
+                if valid[i, j] != 0:
+                    min_cos = wp.min(min_cos, wp.abs(wp.dot(nk, normals[i, j])))
+    q = wp.mat33d()
+    lam = wp.vec3d()
+    wp.eig3(ata, q, lam)
+    top = wp.max(lam[0], wp.max(lam[1], lam[2]))
+    x = mean
+    for k in range(3):
+        if lam[k] > wp.float64(0.01) * top and lam[k] > wp.float64(1.0e-300):
+            axis = wp.vec3d(q[0, k], q[1, k], q[2, k])
+            x += axis * (wp.dot(axis, atr) / lam[k])
+    if wp.min(x[0], wp.min(x[1], x[2])) < zero or wp.max(x[0], wp.max(x[1], x[2])) > one:
+        clamped = wp.vec3d(wp.clamp(x[0], zero, one), wp.clamp(x[1], zero, one),
+                           wp.clamp(x[2], zero, one))
+        x = wp.float64(0.5) * (clamped + mean)
+    if wp.acos(wp.min(min_cos, one)) <= alpha:
+        x = wp.float64(0.5) * x + wp.float64(0.5) * mean
+    lo, hi = wp.float64(INSET), one - wp.float64(INSET)
+    out[i] = wp.vec3d(wp.clamp(x[0], lo, hi), wp.clamp(x[1], lo, hi), wp.clamp(x[2], lo, hi))

@@ -1,4 +1,5 @@
-"""Where the face and centre vertices of a splitting cube go (§6.1), vectorised over cells.
+"""Where the face and centre vertices of a splitting cube go (§6.1): Warp kernels, one
+thread a vertex (kernels.py; numpy oracles in reference/splitting_cubes.py).
 
 Coordinates are in cell units (the cell is [0, 1]^2 for a face, [0, 1]^3 for a cell).
 
@@ -26,53 +27,18 @@ collapses onto an edge vertex.
 from __future__ import annotations
 
 import numpy as np
+import warp as wp
+
+from . import kernels
 
 __all__ = ["place_face_vertices", "place_centre_vertices", "DEFAULT_ALPHA", "INSET"]
 
 DEFAULT_ALPHA = np.deg2rad(60.0)  # [rad] normals further apart than this make a sharp crease
-INSET = 1e-3  # [cell] distance kept from the faces and edges of the cell
-
-
-def _square_point(edge: int, t: np.ndarray) -> np.ndarray:
-    """2-D point at fraction t on square edge 0..3 (see lut_generator.SQUARE_EDGES)."""
-    p = np.empty(t.shape + (2,))
-    if edge < 2:
-        p[..., 0], p[..., 1] = t, float(edge)
-    else:
-        p[..., 0], p[..., 1] = float(edge - 2), t
-    return p
-
-
-def _inward(edge: int) -> np.ndarray:
-    return np.array([[0.0, 1.0], [0.0, -1.0], [1.0, 0.0], [-1.0, 0.0]])[edge]
-
-
-def _tangents(n2: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    """Unit 2-D tangents perpendicular to projected normals (..., 2); ``fallback`` where the
-    cut is parallel to the face."""
-    d = np.stack([-n2[..., 1], n2[..., 0]], axis=-1)
-    length = np.linalg.norm(d, axis=-1, keepdims=True)
-    return np.where(length > 1e-6, d / np.maximum(length, 1e-12), fallback)
-
-
-def _intersect(p1, d1, p2, d2):
-    """Intersection of lines p1 + a d1 and p2 + b d2 (..., 2); ok where not parallel."""
-    cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
-    ok = np.abs(cross) > 1e-6
-    diff = p2 - p1
-    a = (diff[..., 0] * d2[..., 1] - diff[..., 1] * d2[..., 0]) / np.where(ok, cross, 1.0)
-    return p1 + a[..., None] * d1, ok, a
-
-
-def _exit_distance(p, d):
-    """Distance along unit d from p (inside the unit square) to its boundary."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(d > 1e-12, (1.0 - p) / d, np.where(d < -1e-12, -p / d, np.inf))
-    return s.min(axis=-1)
+INSET = float(kernels.INSET)  # [cell] distance kept from the faces and edges of the cell
 
 
 def place_face_vertices(t: np.ndarray, normals: np.ndarray, axes_uv: np.ndarray,
-                        alpha: float = DEFAULT_ALPHA) -> np.ndarray:
+                        alpha: float = DEFAULT_ALPHA, device: str = "cpu") -> np.ndarray:
     """Face vertices of M faces.
 
     Args:
@@ -84,98 +50,37 @@ def place_face_vertices(t: np.ndarray, normals: np.ndarray, axes_uv: np.ndarray,
     Returns:
         (M, 2) positions in the face's (u, v) cell coordinates.
     """
-    m = len(t)
-    cut = t >= 0
-    rows = np.arange(m)
-    n2 = np.stack([normals[rows, :, axes_uv[:, 0]], normals[rows, :, axes_uv[:, 1]]], axis=-1)
-    pts = np.stack([_square_point(e, np.clip(t[:, e], 0, 1)) for e in range(4)], axis=1)
-    inward = np.stack([np.broadcast_to(_inward(e), (m, 2)) for e in range(4)], axis=1)
-    tang = _tangents(n2, inward)
-    # orient every tangent into the face
-    tang = np.where((tang * inward).sum(-1, keepdims=True) < 0, -tang, tang)
-    out = np.full((m, 2), 0.5)
-    count = cut.sum(axis=1)
-
-    # B: one cut edge
-    sel = np.flatnonzero(count == 1)
-    if sel.size:
-        e = np.argmax(cut[sel], axis=1)
-        p, d = pts[sel, e], tang[sel, e]
-        along = (d * inward[sel, e]).sum(-1, keepdims=True)
-        d = np.where(along > 1e-3, d, inward[sel, e])
-        out[sel] = p + 0.5 * _exit_distance(p, d)[:, None] * d
-
-    def two_point_rule(idx, ea, eb):
-        p1, p2 = pts[idx, ea], pts[idx, eb]
-        x, ok, _ = _intersect(p1, tang[idx, ea], p2, tang[idx, eb])
-        x = np.where(ok[:, None], x, 0.5 * (p1 + p2))
-        outside = ((x < 0) | (x > 1)).any(axis=1)
-        x = np.where(outside[:, None], (np.clip(x, 0, 1) + p1 + p2) / 3.0, x)
-        cos = np.abs((normals[idx, ea] * normals[idx, eb]).sum(-1))
-        smooth = (np.arccos(np.clip(cos, 0, 1)) <= alpha)[:, None]
-        return np.where(smooth, 0.25 * p1 + 0.5 * x + 0.25 * p2, x)
-
-    # C and D: two cut edges
-    sel = np.flatnonzero(count == 2)
-    if sel.size:
-        pair = np.argsort(~cut[sel], axis=1, kind="stable")[:, :2]
-        out[sel] = two_point_rule(sel, pair[:, 0], pair[:, 1])
-
-    # E: three cut edges; the opposite pair is (0, 1) or (2, 3)
-    sel = np.flatnonzero(count == 3)
-    if sel.size:
-        pair_01 = cut[sel, 0] & cut[sel, 1]
-        ea, eb = np.where(pair_01, 0, 2), np.where(pair_01, 1, 3)
-        third = np.where(pair_01, np.where(cut[sel, 2], 2, 3), np.where(cut[sel, 0], 0, 1))
-        x = two_point_rule(sel, ea, eb)
-        p3, d3 = pts[sel, third], tang[sel, third]
-        best = x.copy()
-        best_a = np.full(len(sel), np.inf)
-        for a_end in (pts[sel, ea], pts[sel, eb]):
-            seg = x - a_end
-            hit, ok, a = _intersect(p3, d3, a_end, seg)
-            # the hit must lie on the segment and ahead of p3
-            s = ((hit - a_end) * seg).sum(-1) / np.maximum((seg * seg).sum(-1), 1e-12)
-            good = ok & (a > 1e-9) & (s >= 0) & (s <= 1) & (a < best_a)
-            best = np.where(good[:, None], hit, best)
-            best_a = np.where(good, a, best_a)
-        out[sel] = best
-
-    # F: four cut edges
-    sel = np.flatnonzero(count == 4)
-    if sel.size:
-        d01 = pts[sel, 1] - pts[sel, 0]
-        d23 = pts[sel, 3] - pts[sel, 2]
-        x, ok, _ = _intersect(pts[sel, 0], d01, pts[sel, 2], d23)
-        out[sel] = np.where(ok[:, None], x, 0.25 * pts[sel].sum(axis=1))
-
-    return np.clip(out, INSET, 1.0 - INSET)
+    if len(t) == 0:
+        return np.zeros((0, 2))
+    out = wp.zeros(len(t), dtype=wp.vec2d, device=device)
+    wp.launch(kernels.place_face_vertices, dim=len(t),
+              inputs=[wp.array(np.asarray(t, np.float64), dtype=wp.float64, device=device),
+                      wp.array(np.asarray(normals, np.float64), dtype=wp.vec3d, device=device),
+                      wp.array(np.asarray(axes_uv, np.int32), dtype=wp.int32, device=device),
+                      float(alpha)],
+              outputs=[out], device=device)
+    return out.numpy()
 
 
 def place_centre_vertices(points: np.ndarray, normals: np.ndarray, valid: np.ndarray,
-                          alpha: float = DEFAULT_ALPHA) -> np.ndarray:
+                          alpha: float = DEFAULT_ALPHA, device: str = "cpu") -> np.ndarray:
     """Centre vertices of M cell components.
 
     Args:
-        points: edge-vertex positions of the component's cut edges in cell units, (M, K, 3).
-        normals: unit normals there, (M, K, 3).
-        valid: which of the K rows are used, (M, K); at least one per component.
+        points: edge-vertex positions of the cell's 12 edges in cell units, (M, 12, 3).
+        normals: unit normals there, (M, 12, 3).
+        valid: which rows belong to the component's cut edges, (M, 12); at least one.
 
     Returns:
         (M, 3) positions in cell coordinates.
     """
-    w = valid[..., None].astype(np.float64)
-    mean = (points * w).sum(axis=1) / np.maximum(w.sum(axis=1), 1.0)
-    a = normals * w
-    r = (a * (points - mean[:, None])).sum(-1)  # residual of the planes at the mean
-    u, s, vt = np.linalg.svd(a, full_matrices=False)
-    s_inv = np.where(s > 0.1 * s[:, :1], 1.0 / np.maximum(s, 1e-30), 0.0)
-    x = mean + np.einsum("mji,mj->mi", vt, s_inv * np.einsum("mkj,mk->mj", u, r))
-    outside = ((x < 0) | (x > 1)).any(axis=1)
-    x = np.where(outside[:, None], 0.5 * (np.clip(x, 0, 1) + mean), x)
-    cos = np.abs(np.einsum("mki,mli->mkl", a, a))
-    pair = valid[:, :, None] & valid[:, None, :]
-    min_cos = np.where(pair, cos, 1.0).min(axis=(1, 2))
-    smooth = (np.arccos(np.clip(min_cos, 0, 1)) <= alpha)[:, None]
-    x = np.where(smooth, 0.5 * x + 0.5 * mean, x)
-    return np.clip(x, INSET, 1.0 - INSET)
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    out = wp.zeros(len(points), dtype=wp.vec3d, device=device)
+    wp.launch(kernels.place_centre_vertices, dim=len(points),
+              inputs=[wp.array(np.asarray(points, np.float64), dtype=wp.vec3d, device=device),
+                      wp.array(np.asarray(normals, np.float64), dtype=wp.vec3d, device=device),
+                      wp.array(np.asarray(valid, np.int32), dtype=wp.int32, device=device),
+                      float(alpha)],
+              outputs=[out], device=device)
+    return out.numpy()

@@ -88,17 +88,20 @@ def cells_around_edges(grid: SparseGrid, low: np.ndarray, axes: np.ndarray) -> n
         for db in (0, 1) for dc in (0, 1)]))
 
 
-def extract_surface(grid: SparseGrid, alpha: float = DEFAULT_ALPHA) -> CellPatches:
+def extract_surface(grid: SparseGrid, alpha: float = DEFAULT_ALPHA,
+                    device: str = "cpu") -> CellPatches:
     """Triangulates every cell around a cut edge."""
     low, axes, _, _ = grid.cut_edges()
     if low.size == 0:
         return CellPatches.empty()
-    return extract_cells(grid, cells_around_edges(grid, low, axes), alpha)
+    return extract_cells(grid, cells_around_edges(grid, low, axes), alpha, device)
 
 
-def extract_cells(grid: SparseGrid, cells: np.ndarray, alpha: float = DEFAULT_ALPHA) -> CellPatches:
+def extract_cells(grid: SparseGrid, cells: np.ndarray, alpha: float = DEFAULT_ALPHA,
+                  device: str = "cpu") -> CellPatches:
     """Triangulates the given cells (keys of their low corners); only corners inside the body
-    emit. Cells outside the table's reach (no cut edge) give nothing."""
+    emit. Cells outside the table's reach (no cut edge) give nothing. Vertex placement runs
+    on the Warp ``device``."""
     if len(cells) == 0:
         return CellPatches.empty()
     corner_keys = cells[:, None] + cube.CORNER_OFFSETS @ grid.strides  # (C, 8)
@@ -145,7 +148,7 @@ def extract_cells(grid: SparseGrid, cells: np.ndarray, alpha: float = DEFAULT_AL
     f = (rep_local[sel] - 24) // 4
     square = FACE_SQUARE_EDGES[f].astype(np.int64)  # (M, 4) cube edges
     uv = place_face_vertices(t_edge[rep_cell[sel, None], square],
-                             n_edge[rep_cell[sel, None], square], _FACE_UV[f], alpha)
+                             n_edge[rep_cell[sel, None], square], _FACE_UV[f], alpha, device)
     pos[sel] = _FACE_ORIGIN[f]
     pos[sel, _FACE_UV[f, 0]] = uv[:, 0]
     pos[sel, _FACE_UV[f, 1]] = uv[:, 1]
@@ -156,7 +159,7 @@ def extract_cells(grid: SparseGrid, cells: np.ndarray, alpha: float = DEFAULT_AL
     valid = (in_comp == 1) & (t_edge[rep_cell[sel]] >= 0)  # (M, 12)
     edge_pts = np.repeat(cube.CORNER_OFFSETS[cube.EDGES[:, 0]][None].astype(float), len(sel), 0)
     edge_pts[:, np.arange(12), cube.EDGE_AXIS] += np.clip(t_edge[rep_cell[sel]], 0, 1)
-    pos[sel] = place_centre_vertices(edge_pts, n_edge[rep_cell[sel]], valid, alpha)
+    pos[sel] = place_centre_vertices(edge_pts, n_edge[rep_cell[sel]], valid, alpha, device)
 
     # dependences: the corners of each vertex's component, weighted trilinearly at rest
     masks = DEPENDENCE[config[rep_cell], rep_local].astype(np.int64)
