@@ -95,8 +95,8 @@ class SplittingCubes:
 
     def _insert_shape(self) -> None:
         g = self.grid
-        all_keys = np.arange(int(np.prod(g.dims)), dtype=np.int64)
-        inside = self.inside(g.position(all_keys)).reshape(g.dims[::-1]).transpose(2, 1, 0)
+        labels = self.inside(g.position(np.arange(int(np.prod(g.dims)), dtype=np.int64)))
+        inside = labels.reshape(g.dims[::-1]).transpose(2, 1, 0)  # indexed [i, j, k]
         lows, axes = [], []
         for a in range(3):
             step = [0, 0, 0]
@@ -108,8 +108,7 @@ class SplittingCubes:
             axes.append(np.full(len(ijk), a, np.int32))
         low, axis = np.concatenate(lows), np.concatenate(axes)
         t, n = self._crossings(self._shape, low, axis)
-        alive_low = inside.ravel(order="F")[low]
-        alive_high = inside.ravel(order="F")[low + g.strides[axis]]
+        alive_low, alive_high = labels[low], labels[low + g.strides[axis]]
         miss = t < 0  # the labels say it crosses; round-off hid the hit: take the middle
         t[miss] = 0.5
         n[miss] = 0.0

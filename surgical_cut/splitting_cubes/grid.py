@@ -54,11 +54,10 @@ class SparseGrid:
     def lookup(self, keys: np.ndarray) -> np.ndarray:
         """Store index of each key, -1 where the node is not stored."""
         keys = np.asarray(keys, dtype=np.int64)
-        idx = np.searchsorted(self.keys, keys)
-        idx = np.minimum(idx, max(len(self.keys) - 1, 0))
-        found = (len(self.keys) > 0) & (self.keys[idx] == keys) if len(self.keys) else \
-            np.zeros(keys.shape, bool)
-        return np.where(found, idx, -1)
+        if len(self.keys) == 0:
+            return np.full(keys.shape, -1, np.int64)
+        idx = np.minimum(np.searchsorted(self.keys, keys), len(self.keys) - 1)
+        return np.where(self.keys[idx] == keys, idx, -1)
 
     def copy(self) -> "SparseGrid":
         """An independent copy (same geometry, copied node arrays)."""
