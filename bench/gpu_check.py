@@ -17,8 +17,10 @@ import warp as wp
 
 from surgical_cut.cutting import cylinder_triangles, plane_triangles
 from surgical_cut.reference import splitting_cubes as oracle
+from surgical_cut.reference.splitting_cubes import SparseGridOracle
 from surgical_cut.shapes import _box, _sphere
 from surgical_cut.splitting_cubes.body import SplittingCubes
+from surgical_cut.splitting_cubes.grid import SparseGrid
 from surgical_cut.splitting_cubes.kernels import (interpolate_surface_vertices,
                                                   intersect_grid_edges, label_inside_points)
 
@@ -81,6 +83,23 @@ def main(device: str) -> int:
               outputs=[out], device=device)
     check("interpolate_surface_vertices == oracle",
           np.allclose(out.numpy(), oracle.interpolate_surface_vertices(*args), atol=1e-4))
+
+    dims = np.array([40, 30, 20])
+    grid = SparseGrid(np.zeros(3), 0.002, dims, device=device, capacity=16)
+    ref = SparseGridOracle(np.zeros(3), 0.002, dims)
+    for _ in range(4):  # parallel inserts into the hash table, through its growth
+        edge = np.unique(rng.integers(0, int(np.prod(dims - 1)), 3000) * 3 + rng.integers(0, 3, 3000))
+        low, axes = edge // 3, (edge % 3).astype(np.int32)
+        keep = grid.ijk(low).max(axis=1) < dims.min() - 1
+        args = (low[keep], axes[keep], rng.uniform(0.01, 0.99, keep.sum()),
+                rng.normal(size=(keep.sum(), 3)), np.ones(keep.sum(), bool),
+                np.ones(keep.sum(), bool), False)
+        grid.add_cut_edges(*args)
+        ref.add_cut_edges(*args)
+    keys, t, _ = grid.nodes()
+    order = np.argsort(keys)
+    check(f"hash grid == oracle ({grid.node_count} nodes)",
+          np.array_equal(keys[order], ref.keys) and np.array_equal(t[order], ref.t))
 
     size = np.array([0.06, 0.04, 0.02])
     body = SplittingCubes(*_box(size, 0.0005), 0.002, device=device)

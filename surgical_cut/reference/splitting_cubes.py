@@ -205,3 +205,73 @@ def place_centre_vertices(points: np.ndarray, normals: np.ndarray, valid: np.nda
     smooth = (np.arccos(np.clip(min_cos, 0, 1)) <= alpha)[:, None]
     x = np.where(smooth, 0.5 * x + 0.5 * mean, x)
     return np.clip(x, INSET, 1.0 - INSET)
+
+
+# -- the sparse node grid: sorted keys and numpy arrays ---------------------------------------
+
+class SparseGridOracle:
+    """The node store of splitting_cubes.grid.SparseGrid in numpy: keys kept sorted, lookups
+    by binary search. Same geometry arguments and the same query methods."""
+
+    def __init__(self, origin, cell, dims):
+        from surgical_cut.splitting_cubes.grid import SparseGrid
+
+        self._geometry = SparseGrid(origin, cell, dims)  # key/ijk/position arithmetic
+        self.strides = self._geometry.strides
+        self.keys = np.zeros(0, np.int64)
+        self.t = np.zeros((0, 6), np.float32)
+        self.normals = np.zeros((0, 6, 3), np.float32)
+        self.from_cut = np.zeros((0, 6), bool)
+        self.alive = np.zeros(0, bool)
+
+    def lookup(self, keys):
+        keys = np.asarray(keys, np.int64)
+        if len(self.keys) == 0:
+            return np.full(keys.shape, -1, np.int64)
+        idx = np.minimum(np.searchsorted(self.keys, keys), len(self.keys) - 1)
+        return np.where(self.keys[idx] == keys, idx, -1)
+
+    def nodes(self):
+        return self.keys, self.t, self.alive
+
+    def cut_edges(self):
+        node, axis = np.nonzero(self.t[:, 1::2] >= 0)
+        return self.keys[node], axis.astype(np.int32), self.t[node, 2 * axis + 1]
+
+    def add_cut_edges(self, low_keys, axes, t, normals, alive_low, alive_high, from_cut):
+        low_keys, axes = np.asarray(low_keys, np.int64), np.asarray(axes, np.int64)
+        high_keys = low_keys + self.strides[axes]
+        ends, first = np.unique(np.concatenate([low_keys, high_keys]), return_index=True)
+        alive = np.concatenate([alive_low, alive_high])[first]
+        new = self.lookup(ends) < 0
+        merged = np.concatenate([self.keys, ends[new]])
+        order = np.argsort(merged, kind="stable")
+        n_new = int(new.sum())
+        self.keys = merged[order]
+        self.t = np.concatenate([self.t, np.full((n_new, 6), -1.0, np.float32)])[order]
+        self.normals = np.concatenate([self.normals, np.zeros((n_new, 6, 3), np.float32)])[order]
+        self.from_cut = np.concatenate([self.from_cut, np.zeros((n_new, 6), bool)])[order]
+        self.alive = np.concatenate([self.alive, alive[new]])[order]
+        lo, hi = self.lookup(low_keys), self.lookup(high_keys)
+        fresh = self.t[lo, 2 * axes + 1] < 0
+        lo, hi, axes = lo[fresh], hi[fresh], axes[fresh]
+        tt = np.asarray(t, np.float32)[fresh]
+        n = np.asarray(normals, np.float32)[fresh]
+        self.t[lo, 2 * axes + 1], self.normals[lo, 2 * axes + 1] = tt, n
+        self.t[hi, 2 * axes], self.normals[hi, 2 * axes] = 1.0 - tt, n
+        self.from_cut[lo, 2 * axes + 1] = self.from_cut[hi, 2 * axes] = from_cut
+        return int(fresh.sum())
+
+    def gather_cells(self, cells):
+        from surgical_cut.splitting_cubes import cube
+
+        corner_keys = np.asarray(cells, np.int64)[:, None] + cube.CORNER_OFFSETS @ self.strides
+        idx = self.lookup(corner_keys)
+        stored = idx >= 0
+        safe = np.where(stored, idx, 0)
+        c0, ax = cube.EDGES[:, 0], cube.EDGE_AXIS
+        cut = stored[:, c0]
+        t = np.where(cut, self.t[safe[:, c0], 2 * ax + 1], -1.0)
+        normals = np.where(cut[..., None], self.normals[safe[:, c0], 2 * ax + 1], 0.0)
+        from_cut = cut & self.from_cut[safe[:, c0], 2 * ax + 1]
+        return idx, stored & self.alive[safe], t, normals, from_cut

@@ -59,7 +59,7 @@ class SplittingCubes:
         # half a cell off the bounds: the faces of an aligned box fall mid-edge
         origin = lo - (_PAD + 0.5) * cell
         dims = np.ceil((hi - origin) / cell).astype(np.int64) + _PAD + 1
-        self.grid = SparseGrid(origin, cell, dims)
+        self.grid = SparseGrid(origin, cell, dims, device)
         self._shape = wp.Mesh(points=wp.array(v, dtype=wp.vec3, device=device),
                               indices=wp.array(np.asarray(triangles, np.int32).ravel(),
                                                dtype=wp.int32, device=device),
@@ -162,16 +162,12 @@ class SplittingCubes:
         t, n = self._crossings(mesh, low, axis)
         hit = t >= 0
         low, axis, t, n = low[hit], axis[hit], t[hit], n[hit]
-        again = g.is_cut(low, axis)
+        again, known, alive = g.edge_state(low, axis)
         stats.already_cut = int(again.sum())
         low, axis, t, n = low[~again], axis[~again], t[~again], n[~again]
-        high = low + g.strides[axis]
-        alive = np.zeros((len(low), 2), bool)
-        for col, keys in enumerate((low, high)):
-            idx = g.lookup(keys)
-            known = idx >= 0
-            alive[known, col] = g.alive[idx[known]]
-            alive[~known, col] = self.inside(g.position(keys[~known]))
+        known, alive = known[~again], alive[~again]
+        ends = np.stack([low, low + g.strides[axis]], axis=1)
+        alive[~known] = self.inside(g.position(ends[~known]))  # nodes not stored yet
         both = alive.all(axis=1)  # an edge to an outside node is cut by the surface already
         stats.outside = int((~both).sum())
         stats.new_edges = int(both.sum())

@@ -259,3 +259,112 @@ def place_centre_vertices(points: wp.array2d(dtype=wp.vec3d), normals: wp.array2
         x = wp.float64(0.5) * x + wp.float64(0.5) * mean
     lo, hi = wp.float64(INSET), one - wp.float64(INSET)
     out[i] = wp.vec3d(wp.clamp(x[0], lo, hi), wp.clamp(x[1], lo, hi), wp.clamp(x[2], lo, hi))
+
+
+# -- the sparse node grid: a hash table on the device (§6.2) -----------------------------------
+
+@wp.func
+def compute_hash_slot(key: wp.int64, mask: wp.int64) -> wp.int64:
+    """Fibonacci hashing of a node key into a power-of-two table."""
+    h = wp.uint64(key) * wp.uint64(0x9E3779B97F4A7C15)
+    return wp.int64(h >> wp.uint64(24)) & mask
+
+
+@wp.func
+def compute_hash_find(key: wp.int64, table_keys: wp.array(dtype=wp.int64),
+                      table_index: wp.array(dtype=wp.int32)) -> int:
+    """Node index of ``key``, -1 when it is not stored (linear probing)."""
+    mask = wp.int64(table_keys.shape[0] - 1)
+    s = compute_hash_slot(key, mask)
+    for _probe in range(table_keys.shape[0]):
+        k = table_keys[int(s)]
+        if k == key:
+            return table_index[int(s)]
+        if k == wp.int64(-1):
+            return -1
+        s = (s + wp.int64(1)) & mask
+    return -1
+
+
+@wp.kernel
+def insert_grid_nodes(keys: wp.array(dtype=wp.int64), index: wp.array(dtype=wp.int32),
+                      table_keys: wp.array(dtype=wp.int64),
+                      table_index: wp.array(dtype=wp.int32)):
+    """Puts distinct keys with their node indices into the table (a key already present
+    keeps its index). Keys must be distinct within one launch."""
+    i = wp.tid()
+    key = keys[i]
+    mask = wp.int64(table_keys.shape[0] - 1)
+    s = compute_hash_slot(key, mask)
+    for _probe in range(table_keys.shape[0]):
+        prev = wp.atomic_cas(table_keys, int(s), wp.int64(-1), key)
+        if prev == wp.int64(-1):
+            table_index[int(s)] = index[i]
+            return
+        if prev == key:
+            return
+        s = (s + wp.int64(1)) & mask
+
+
+@wp.kernel
+def lookup_grid_nodes(keys: wp.array(dtype=wp.int64), table_keys: wp.array(dtype=wp.int64),
+                      table_index: wp.array(dtype=wp.int32), index: wp.array(dtype=wp.int32)):
+    """index[i]: node index of keys[i], -1 where the node is not stored."""
+    i = wp.tid()
+    index[i] = compute_hash_find(keys[i], table_keys, table_index)
+
+
+@wp.kernel
+def write_cut_edges(low: wp.array(dtype=wp.int32), high: wp.array(dtype=wp.int32),
+                    axes: wp.array(dtype=wp.int32), t: wp.array(dtype=float),
+                    normals: wp.array(dtype=wp.vec3), from_cut: int,
+                    node_t: wp.array2d(dtype=float), node_normals: wp.array2d(dtype=wp.vec3),
+                    node_from_cut: wp.array2d(dtype=wp.int32), fresh: wp.array(dtype=wp.int32)):
+    """Marks distinct edges (low node, +axis, high node) as cut at t (from the low node),
+    unless already cut: an edge keeps its first crossing (fresh[i] = 0)."""
+    i = wp.tid()
+    a = axes[i]
+    lo, hi = low[i], high[i]
+    if node_t[lo, 2 * a + 1] >= 0.0:
+        fresh[i] = 0
+        return
+    fresh[i] = 1
+    node_t[lo, 2 * a + 1] = t[i]
+    node_t[hi, 2 * a] = 1.0 - t[i]
+    node_normals[lo, 2 * a + 1] = normals[i]
+    node_normals[hi, 2 * a] = normals[i]
+    node_from_cut[lo, 2 * a + 1] = from_cut
+    node_from_cut[hi, 2 * a] = from_cut
+
+
+@wp.kernel
+def gather_cell_edges(cells: wp.array(dtype=wp.int64), corner_offsets: wp.array(dtype=wp.int64),
+                      edge_corner: wp.array(dtype=wp.int32), edge_axis: wp.array(dtype=wp.int32),
+                      table_keys: wp.array(dtype=wp.int64),
+                      table_index: wp.array(dtype=wp.int32), node_t: wp.array2d(dtype=float),
+                      node_normals: wp.array2d(dtype=wp.vec3),
+                      node_from_cut: wp.array2d(dtype=wp.int32),
+                      node_alive: wp.array(dtype=wp.int32),
+                      corner_index: wp.array2d(dtype=wp.int32),
+                      corner_alive: wp.array2d(dtype=wp.int32),
+                      edge_t: wp.array2d(dtype=float), edge_normals: wp.array2d(dtype=wp.vec3),
+                      edge_from_cut: wp.array2d(dtype=wp.int32)):
+    """Per cell (key of its low corner): its 8 corners' node indices (-1: not stored) and
+    alive flags, and per cube edge the crossing from the edge's low corner (-1: not cut),
+    the normal and whether a cut (not the initial surface) made it."""
+    c = wp.tid()
+    for k in range(8):
+        idx = compute_hash_find(cells[c] + corner_offsets[k], table_keys, table_index)
+        corner_index[c, k] = idx
+        corner_alive[c, k] = wp.where(idx >= 0, node_alive[wp.max(idx, 0)], 0)
+    for e in range(12):
+        idx = corner_index[c, edge_corner[e]]
+        slot = 2 * edge_axis[e] + 1
+        if idx >= 0:
+            edge_t[c, e] = node_t[idx, slot]
+            edge_normals[c, e] = node_normals[idx, slot]
+            edge_from_cut[c, e] = node_from_cut[idx, slot]
+        else:
+            edge_t[c, e] = -1.0
+            edge_normals[c, e] = wp.vec3(0.0, 0.0, 0.0)
+            edge_from_cut[c, e] = 0

@@ -91,7 +91,7 @@ def cells_around_edges(grid: SparseGrid, low: np.ndarray, axes: np.ndarray) -> n
 def extract_surface(grid: SparseGrid, alpha: float = DEFAULT_ALPHA,
                     device: str = "cpu") -> CellPatches:
     """Triangulates every cell around a cut edge."""
-    low, axes, _, _ = grid.cut_edges()
+    low, axes, _ = grid.cut_edges()
     if low.size == 0:
         return CellPatches.empty()
     return extract_cells(grid, cells_around_edges(grid, low, axes), alpha, device)
@@ -105,16 +105,10 @@ def extract_cells(grid: SparseGrid, cells: np.ndarray, alpha: float = DEFAULT_AL
     if len(cells) == 0:
         return CellPatches.empty()
     corner_keys = cells[:, None] + cube.CORNER_OFFSETS @ grid.strides  # (C, 8)
-    idx = grid.lookup(corner_keys)
-    stored = idx >= 0
-    safe = np.where(stored, idx, 0)
-
-    # per cell: which of its 12 edges are cut, the crossing from the low corner, the normal
-    c0, ax = cube.EDGES[:, 0], cube.EDGE_AXIS
-    t_edge = np.where(stored[:, c0], grid.t[safe[:, c0], 2 * ax + 1], -1.0)  # (C, 12)
-    n_edge = grid.normals[safe[:, c0], 2 * ax + 1]  # (C, 12, 3)
+    edges = grid.gather_cells(cells)
+    t_edge, n_edge = edges.t, edges.normals  # (C, 12), (C, 12, 3)
     config = ((t_edge >= 0) << np.arange(12)).sum(axis=1)
-    alive = stored & grid.alive[safe]
+    alive = edges.alive
 
     # emitted triangles, as (cell, local vertex) pairs
     counts = np.where(alive, TRIANGLE_COUNTS[config], 0)  # (C, 8)
@@ -125,11 +119,8 @@ def extract_cells(grid: SparseGrid, cells: np.ndarray, alpha: float = DEFAULT_AL
     rows = np.arange(6)[None, :] < counts[cell_of, corner_of][:, None]
     tri_cell = np.repeat(cell_of, 6)[rows.ravel()]
     tri_local = local.reshape(-1, 3)[rows.ravel()].astype(np.int64)  # (T, 3)
-    # a triangle belongs to the wall of its one edge vertex's crossing
-    e_local = tri_local.min(axis=1)  # edge vertices have the smallest local ids
-    e_corner = cube.EDGES[e_local // 2, e_local % 2]
-    e_slot = 2 * cube.EDGE_AXIS[e_local // 2] + (1 - e_local % 2)
-    tri_cut = grid.from_cut[idx[tri_cell, e_corner], e_slot]
+    # a triangle belongs to the wall of its one edge vertex's crossing (the smallest local id)
+    tri_cut = edges.from_cut[tri_cell, tri_local.min(axis=1) // 2]
 
     keys = _vertex_keys(cells, grid)[tri_cell[:, None], tri_local]  # (T, 3)
     unique, first = np.unique(keys.ravel(), return_index=True)
