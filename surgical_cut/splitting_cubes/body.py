@@ -1,8 +1,8 @@
 """A body held by splitting cubes: the initial surface as one big cut (§8), then any cuts.
 
-Kernels (inside labels, grid-edge crossings, vertex placement, interpolation) run on the
-Warp device; the node store, the table look-up and the welding of vertices run vectorised
-in numpy on the host.
+Kernels (the node hash table, inside labels, grid-edge crossings, vertex placement,
+interpolation) run on the Warp device; the table look-up and the welding of vertices run
+vectorised in numpy on the host.
 """
 
 from __future__ import annotations
