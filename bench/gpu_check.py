@@ -18,7 +18,7 @@ import warp as wp
 from surgical_cut.cutting import cylinder_triangles, plane_triangles
 from surgical_cut.reference import splitting_cubes as oracle
 from surgical_cut.reference.splitting_cubes import SparseGridOracle
-from surgical_cut.shapes import _box, _sphere
+from surgical_cut.shapes import box_surface, sphere_surface
 from surgical_cut.splitting_cubes.body import SplittingCubes
 from surgical_cut.splitting_cubes.grid import SparseGrid
 from surgical_cut.splitting_cubes.kernels import (interpolate_surface_vertices,
@@ -45,7 +45,7 @@ def main(device: str) -> int:
             failures.append(name)
 
     rng = np.random.default_rng(0)
-    v, t = _sphere(0.01, 0.004)
+    v, t = sphere_surface(0.01, 0.004)
     mesh = wp.Mesh(points=wp.array(v, dtype=wp.vec3, device=device),
                    indices=wp.array(t.ravel().astype(np.int32), dtype=wp.int32, device=device),
                    support_winding_number=True)
@@ -102,7 +102,7 @@ def main(device: str) -> int:
           np.array_equal(keys[order], ref.keys) and np.array_equal(t[order], ref.t))
 
     size = np.array([0.06, 0.04, 0.02])
-    body = SplittingCubes(*_box(size, 0.0005), 0.002, device=device)
+    body = SplittingCubes(*box_surface(size, 0.0005), 0.002, device=device)
     vv, tt2 = body.surface()
     check(f"block closed, {len(tt2)} triangles", _closed(tt2) and len(tt2) == 17600)
     check("block volume", abs(_volume(vv, tt2) - size.prod()) < 1e-4 * size.prod())

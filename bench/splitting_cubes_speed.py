@@ -23,7 +23,7 @@ import numpy as np
 import warp as wp
 
 from bench.machine import describe
-from surgical_cut.shapes import _box
+from surgical_cut.shapes import box_surface
 from surgical_cut.splitting_cubes.body import SplittingCubes
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
@@ -72,7 +72,7 @@ def run(device: str) -> dict:
     rows = []
     for across in CELLS_ACROSS:
         cell = SIZE[0] / across
-        v, t = _box(SIZE, cell / 4)
+        v, t = box_surface(SIZE, cell / 4)
         SplittingCubes(v, t, cell, device=device)  # kernels built and loaded
         repeats = 3 if across < 128 else 1
         ours = _median(lambda: SplittingCubes(v, t, cell, device=device), repeats)
@@ -85,7 +85,7 @@ def run(device: str) -> dict:
               f"{mc_s * 1e3:8.3f} ms", flush=True)
 
     cell = 0.002
-    v, t = _box(SIZE, cell / 4)
+    v, t = box_surface(SIZE, cell / 4)
     body = SplittingCubes(v, t, cell, device=device)
     per_cut, new_edges, touched = [], [], 0
     for sweep in _blade_sweeps(90, cell):

@@ -10,7 +10,7 @@ import numpy as np
 
 from .scene import BoxShape, CylinderShape, MeshShape, Scene, SphereShape
 
-__all__ = ["shape_surface"]
+__all__ = ["shape_surface", "box_surface", "sphere_surface", "cylinder_surface"]
 
 
 def shape_surface(scene: Scene, edge_length: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -27,11 +27,11 @@ def shape_surface(scene: Scene, edge_length: float | None = None) -> tuple[np.nd
     shape = scene.shape
     cell = scene.resolution.grid_cell if edge_length is None else edge_length
     if isinstance(shape, BoxShape):
-        v, t = _box(np.asarray(shape.size), cell)
+        v, t = box_surface(np.asarray(shape.size), cell)
     elif isinstance(shape, SphereShape):
-        v, t = _sphere(shape.radius, cell)
+        v, t = sphere_surface(shape.radius, cell)
     elif isinstance(shape, CylinderShape):
-        v, t = _cylinder(shape.radius, shape.height, cell)
+        v, t = cylinder_surface(shape.radius, shape.height, cell)
     elif isinstance(shape, MeshShape):
         v, t = shape.vertices.copy(), shape.triangles.copy()
     else:  # the scene loader admits no other shape
@@ -54,7 +54,8 @@ def _grid_quads(nu: int, nv: int) -> np.ndarray:
     return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
 
 
-def _box(size: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+def box_surface(size: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Box of ``size`` [m] (3,) centred on the origin, edges at most ``cell`` [m] long."""
     n = np.maximum(1, np.ceil(size / cell - 1e-9).astype(int))
     half = 0.5 * size
     verts, tris, offset = [], [], 0
@@ -75,8 +76,9 @@ def _box(size: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
     return _weld(np.concatenate(verts), np.concatenate(tris), 1e-3 * cell)
 
 
-def _sphere(radius: float, cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """Icosphere subdivided until its edges are at most about one cell long."""
+def sphere_surface(radius: float, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Icosphere of ``radius`` [m] about the origin, subdivided until its edges are at most
+    about ``cell`` [m] long."""
     g = (1.0 + 5.0 ** 0.5) / 2.0
     v = np.array([[-1, g, 0], [1, g, 0], [-1, -g, 0], [1, -g, 0], [0, -1, g], [0, 1, g],
                   [0, -1, -g], [0, 1, -g], [g, 0, -1], [g, 0, 1], [-g, 0, -1], [-g, 0, 1]], float)
@@ -99,8 +101,10 @@ def _sphere(radius: float, cell: float) -> tuple[np.ndarray, np.ndarray]:
     return radius * v, t
 
 
-def _cylinder(radius: float, height: float, cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """Cylinder along z: side grid plus caps of concentric rings, all welded."""
+def cylinder_surface(radius: float, height: float,
+                     cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cylinder along z centred on the origin: side grid plus caps of concentric rings,
+    all welded."""
     n_theta = max(8, int(np.ceil(2 * np.pi * radius / cell)))
     n_z = max(1, int(np.ceil(height / cell - 1e-9)))
     n_r = max(1, int(np.ceil(radius / cell - 1e-9)))
