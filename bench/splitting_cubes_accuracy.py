@@ -140,7 +140,9 @@ def write(rows: list[dict], machine: str) -> None:
         "Written by `.venv/bin/python -m bench.splitting_cubes_accuracy`. Reference: manifold3d "
         "(a 256-segment sphere, the block as is, a 64-segment cylinder matching the cut's). "
         "Hausdorff: two-sided, over 50k surface samples and all vertices of each surface "
-        "(closest points by Warp's BVH). Volume error: largest over the exact pieces, matched "
+        "(closest points by Warp's BVH): an estimate from below, which moves by up to ~0.1 "
+        "cell between runs that order the triangles differently. Volume error: largest over "
+        "the exact pieces, matched "
         "with ours by volume rank. Where the cut plane meets the sphere at a grazing angle, a "
         "grid node can lie in a wedge whose connection to its piece passes between nodes: it "
         "becomes a piece of its own; such extra pieces and their volume (in cells) are listed.",
