@@ -50,16 +50,9 @@ def place_face_vertices(t: np.ndarray, normals: np.ndarray, axes_uv: np.ndarray,
     Returns:
         (M, 2) positions in the face's (u, v) cell coordinates.
     """
-    if len(t) == 0:
-        return np.zeros((0, 2))
-    out = wp.zeros(len(t), dtype=wp.vec2d, device=device)
-    wp.launch(kernels.place_face_vertices, dim=len(t),
-              inputs=[wp.array(np.asarray(t, np.float64), dtype=wp.float64, device=device),
-                      wp.array(np.asarray(normals, np.float64), dtype=wp.vec3d, device=device),
-                      wp.array(np.asarray(axes_uv, np.int32), dtype=wp.int32, device=device),
-                      float(alpha)],
-              outputs=[out], device=device)
-    return out.numpy()
+    return _place(kernels.place_face_vertices, wp.vec2d, device, alpha,
+                  (t, np.float64, wp.float64), (normals, np.float64, wp.vec3d),
+                  (axes_uv, np.int32, wp.int32))
 
 
 def place_centre_vertices(points: np.ndarray, normals: np.ndarray, valid: np.ndarray,
@@ -74,13 +67,17 @@ def place_centre_vertices(points: np.ndarray, normals: np.ndarray, valid: np.nda
     Returns:
         (M, 3) positions in cell coordinates.
     """
-    if len(points) == 0:
-        return np.zeros((0, 3))
-    out = wp.zeros(len(points), dtype=wp.vec3d, device=device)
-    wp.launch(kernels.place_centre_vertices, dim=len(points),
-              inputs=[wp.array(np.asarray(points, np.float64), dtype=wp.vec3d, device=device),
-                      wp.array(np.asarray(normals, np.float64), dtype=wp.vec3d, device=device),
-                      wp.array(np.asarray(valid, np.int32), dtype=wp.int32, device=device),
-                      float(alpha)],
-              outputs=[out], device=device)
+    return _place(kernels.place_centre_vertices, wp.vec3d, device, alpha,
+                  (points, np.float64, wp.vec3d), (normals, np.float64, wp.vec3d),
+                  (valid, np.int32, wp.int32))
+
+
+def _place(kernel, out_dtype, device: str, alpha: float, *arrays) -> np.ndarray:
+    """One thread a vertex: ``arrays`` are (host array, numpy dtype, Warp dtype) inputs."""
+    n = len(arrays[0][0])
+    out = wp.zeros(n, dtype=out_dtype, device=device)
+    if n:
+        inputs = [wp.array(np.asarray(a, np_type), dtype=wp_type, device=device)
+                  for a, np_type, wp_type in arrays]
+        wp.launch(kernel, dim=n, inputs=inputs + [float(alpha)], outputs=[out], device=device)
     return out.numpy()
