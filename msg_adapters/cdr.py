@@ -51,9 +51,6 @@ class CdrWriter:
     def u8(self, value: int) -> None:
         self._put(struct.pack("<B", value))
 
-    def i32(self, value: int) -> None:
-        self.pack("i", value, align=4)
-
     def u32(self, value: int) -> None:
         self.pack("I", value, align=4)
 

@@ -99,17 +99,7 @@ def _exit_distance(p, d):
 
 def place_face_vertices(t: np.ndarray, normals: np.ndarray, axes_uv: np.ndarray,
                         alpha: float = DEFAULT_ALPHA) -> np.ndarray:
-    """Face vertices of M faces.
-
-    Args:
-        t: crossing of each square edge from its low corner, (M, 4); -1 where not cut.
-        normals: 3-D unit normals at the crossings, (M, 4, 3).
-        axes_uv: the face's two in-plane axes (M, 2) (u < v).
-        alpha: sharp-angle threshold [rad].
-
-    Returns:
-        (M, 2) positions in the face's (u, v) cell coordinates.
-    """
+    """Oracle of placement.place_face_vertices: same arguments, same (M, 2) result."""
     m = len(t)
     cut = t >= 0
     rows = np.arange(m)
@@ -180,16 +170,7 @@ def place_face_vertices(t: np.ndarray, normals: np.ndarray, axes_uv: np.ndarray,
 
 def place_centre_vertices(points: np.ndarray, normals: np.ndarray, valid: np.ndarray,
                           alpha: float = DEFAULT_ALPHA) -> np.ndarray:
-    """Centre vertices of M cell components.
-
-    Args:
-        points: edge-vertex positions of the component's cut edges in cell units, (M, K, 3).
-        normals: unit normals there, (M, K, 3).
-        valid: which of the K rows are used, (M, K); at least one per component.
-
-    Returns:
-        (M, 3) positions in cell coordinates.
-    """
+    """Oracle of placement.place_centre_vertices: same arguments, same (M, 3) result."""
     w = valid[..., None].astype(np.float64)
     mean = (points * w).sum(axis=1) / np.maximum(w.sum(axis=1), 1.0)
     a = normals * w

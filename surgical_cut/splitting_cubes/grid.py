@@ -141,7 +141,8 @@ class SparseGrid:
         where the node is stored (``known``), (M,), (M, 2), (M, 2)."""
         low_keys = np.asarray(low_keys, np.int64)
         idx = self.lookup(np.stack([low_keys, low_keys + self.strides[axes]], axis=1))
-        _, t, alive = self.nodes()
+        n = self.node_count
+        t, alive = self._t.numpy()[:n], self._alive.numpy()[:n] != 0
         known = idx >= 0
         safe = np.where(known, idx, 0)
         cut = known[:, 0] & (t[safe[:, 0], 2 * np.asarray(axes) + 1] >= 0) if len(t) else \
@@ -158,10 +159,11 @@ class SparseGrid:
         axes = np.asarray(axes, np.int32)
         if low_keys.size == 0:
             return 0
-        ends = np.concatenate([low_keys, low_keys + self.strides[axes]])
-        ends, first = np.unique(ends, return_index=True)
+        both = np.stack([low_keys, low_keys + self.strides[axes]], axis=1)
+        ends, first, where = np.unique(both.T.ravel(), return_index=True, return_inverse=True)
         alive = np.concatenate([alive_low, alive_high])[first]
-        new = self.lookup(ends) < 0
+        index = self.lookup(ends)
+        new = index < 0
         n_new = int(new.sum())
         if n_new:
             self._grow(self.node_count + n_new)
@@ -174,7 +176,8 @@ class SparseGrid:
                                                                   dtype=np.int32),
                                                         dtype=wp.int32, device=d))
             self.node_count += n_new
-        idx = self.lookup(np.stack([low_keys, low_keys + self.strides[axes]], axis=1))
+            index[new] = np.arange(base, base + n_new)
+        idx = index[where.reshape(2, -1).T]  # (M, 2): low and high node of each edge
         fresh = wp.zeros(len(low_keys), dtype=wp.int32, device=self.device)
         d = self.device
         wp.launch(write_cut_edges, dim=len(low_keys),
