@@ -36,6 +36,7 @@ setup(
             "scipy",
             "manifold3d",
             "rtree",
+            "scikit-fem",
         ],
     },
     zip_safe=True,

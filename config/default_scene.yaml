@@ -13,7 +13,7 @@ material:
   damping: 2.0               # [1/s] mass-proportional velocity damping
 
 resolution:
-  phyxel_spacing: 0.003      # [m] about 1.5 thousand phyxels in the default block
+  phyxel_spacing: 0.004      # [m] 750 phyxels in the default block (the paper: 800)
   grid_cell: 0.002           # [m] splitting-cubes cell, a few thousand surface cells
 
 # Tissue clamped at both x end faces, so that a piece cut free in the middle can fall.

@@ -24,6 +24,7 @@ __all__ = [
     "CylinderShape",
     "MeshShape",
     "Material",
+    "Plasticity",
     "Resolution",
     "FixedRegion",
     "Tool",
@@ -100,14 +101,31 @@ Shape = BoxShape | SphereShape | CylinderShape | MeshShape
 
 
 @dataclass(frozen=True)
+class Plasticity:
+    """Müller 2004 plasticity: strain above ``yield_strain`` [-] (Frobenius norm of the elastic
+    strain) flows into plastic strain at ``creep`` [1/s], which is capped at ``max_strain`` [-]."""
+
+    yield_strain: float
+    creep: float
+    max_strain: float
+
+
+@dataclass(frozen=True)
 class Material:
-    """Linear isotropic material: ``youngs_modulus`` [Pa], ``poisson_ratio`` [-],
-    ``density`` [kg/m^3], ``damping`` [1/s] (mass-proportional)."""
+    """Isotropic material: ``youngs_modulus`` [Pa], ``poisson_ratio`` [-], ``density``
+    [kg/m^3], ``damping`` [1/s] (mass-proportional); ``plasticity`` None for purely elastic."""
 
     youngs_modulus: float
     poisson_ratio: float
     density: float
     damping: float
+    plasticity: Plasticity | None = None
+
+    @property
+    def lame(self) -> tuple[float, float]:
+        """Lamé parameters (lambda, mu) [Pa]."""
+        e, nu = self.youngs_modulus, self.poisson_ratio
+        return e * nu / ((1 + nu) * (1 - 2 * nu)), e / (2 * (1 + nu))
 
 
 @dataclass(frozen=True)
@@ -120,12 +138,13 @@ class Resolution:
 
 @dataclass(frozen=True)
 class FixedRegion:
-    """Clamped tissue. ``type`` 'end_faces': slabs of ``depth`` [m] at both ends of ``axis``
-    (0, 1, 2 for x, y, z); 'none': nothing is fixed."""
+    """Clamped tissue. ``type`` 'end_faces': slabs of ``depth`` [m] at the ``ends`` ('both',
+    'low' or 'high') of ``axis`` (0, 1, 2 for x, y, z); 'none': nothing is fixed."""
 
     type: str
     axis: int = 0
     depth: float = 0.0
+    ends: str = "both"
 
 
 @dataclass(frozen=True)
@@ -259,6 +278,14 @@ def _mesh_shape(path_value: Any, scale: float, base_dir: Path) -> MeshShape:
     return MeshShape(path, scale, vertices, np.asarray(mesh.faces, dtype=np.int32))
 
 
+def _plasticity(data: Any) -> Plasticity:
+    key = "material.plasticity"
+    d = _mapping(data, key, {"yield": True, "creep": True, "max": True})
+    return Plasticity(_number(d["yield"], f"{key}.yield", low=0.0),
+                      _number(d["creep"], f"{key}.creep", low=0.0),
+                      _number(d["max"], f"{key}.max", low=0.0))
+
+
 # ---------------------------------------------------------------------------------------------
 
 
@@ -308,13 +335,15 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
     center = _vec3(tissue.get("center", [0.0, 0.0, 0.0]), "tissue.center")
 
     mat = _mapping(top["material"], "material", {"youngs_modulus": True, "poisson_ratio": True,
-                                                 "density": True, "damping": False})
+                                                 "density": True, "damping": False,
+                                                 "plasticity": False})
     material = Material(
         youngs_modulus=_positive(mat["youngs_modulus"], "material.youngs_modulus"),
         poisson_ratio=_number(mat["poisson_ratio"], "material.poisson_ratio", low=-1.0,
                               high=0.5, low_open=True, high_open=True),
         density=_positive(mat["density"], "material.density"),
         damping=_number(mat.get("damping", 0.0), "material.damping", low=0.0),
+        plasticity=_plasticity(mat["plasticity"]) if "plasticity" in mat else None,
     )
 
     res = _mapping(top["resolution"], "resolution", {"phyxel_spacing": True, "grid_cell": True})
@@ -334,12 +363,14 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
         _mapping(fixed, "fixed_region", {"type": True})
         fixed_region = FixedRegion("none")
     else:
-        f = _mapping(fixed, "fixed_region", {"type": True, "axis": True, "depth": True})
+        f = _mapping(fixed, "fixed_region", {"type": True, "axis": True, "depth": True,
+                                             "ends": False})
         axis = _AXES.index(_choice(f["axis"], "fixed_region.axis", _AXES))
         half_length = 0.5 * float(shape.extents[axis])
         depth = _number(f["depth"], "fixed_region.depth", low=0.0, high=half_length,
                         low_open=True, high_open=True)
-        fixed_region = FixedRegion("end_faces", axis, depth)
+        ends = _choice(f.get("ends", "both"), "fixed_region.ends", ("both", "low", "high"))
+        fixed_region = FixedRegion("end_faces", axis, depth, ends)
 
     gravity = _vec3(top.get("gravity", [0.0, 0.0, -9.81]), "gravity")
 

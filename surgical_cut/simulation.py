@@ -10,9 +10,10 @@ The public, ROS-free Python API::
 
 Stages with no work in a frame are skipped and do not appear in ``FrameStats.timings``.
 The surface is the splitting-cubes surface of the scene's shape and of every cut so far;
-the blade cuts along its sweep between consecutive poses. The occlusion, model and solver
-stages are filled in by later subsystems without changing these signatures; until the
-solver exists the body does not deform, so world and rest space coincide.
+the blade cuts along its sweep between consecutive poses. The meshless solver (phyxels)
+deforms the body under gravity, the fixed region and the tool's contact, and the surface
+follows it through its grid nodes (eq. 5). Cuts are still placed in rest space as if the
+body were undeformed; the occlusion and model stages come with the cutting physics.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .cutting.sweep import blade_sweep
+from .cutting.sweep import blade_sweep, quat_to_matrix
+from .meshless import Control, Model, NodeCoupling, Solver, Substepper, SubstepStats, sample_phyxels
 from .scene import MeshShape, Scene
 from .shapes import shape_surface
 from .splitting_cubes.body import CutStats, SplittingCubes
@@ -38,6 +40,10 @@ PRIMITIVE_REFINEMENT = 4
 
 #: Longest travel of the blade's faster end in one quad of its sweep, in grid cells.
 SWEEP_STEP_CELLS = 0.5
+
+#: The surface counts as changed when a vertex moved more than this [m] since it was last
+#: reported changed.
+SURFACE_TOLERANCE = 1e-7
 
 #: Stage names in frame order; the ROS node appends "encode" and "publish".
 STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface")
@@ -77,13 +83,15 @@ class FrameStats:
 
     ``timings``: seconds per stage that ran this frame (see ``STAGES``); ``poses``: tool poses
     consumed; ``cut``: what the blade's sweep did (None when the tool did not move);
-    ``surface_changed``: whether :meth:`Simulation.surface` differs from the last frame;
-    ``triangles``: the surface's triangle count after the frame.
+    ``solver``: the frame's substeps (counts of inverted, speed-clamped and contact phyxels,
+    slow motion); ``surface_changed``: whether :meth:`Simulation.surface` differs from the
+    last frame; ``triangles``: the surface's triangle count after the frame.
     """
 
     timings: dict[str, float] = field(default_factory=dict)
     poses: int = 0
     cut: CutStats | None = None
+    solver: SubstepStats | None = None
     surface_changed: bool = False
     triangles: int = 0
 
@@ -103,6 +111,11 @@ class Simulation:
         edge = None if isinstance(scene.shape, MeshShape) else cell / PRIMITIVE_REFINEMENT
         self.body = SplittingCubes(*shape_surface(scene, edge_length=edge), cell,
                                    device=self.device)
+        self.model = Model(sample_phyxels(scene, device=self.device), scene.material,
+                           scene.resolution.phyxel_spacing, self.device)
+        self.solver = Solver(self.model, scene.gravity, scene.material.damping)
+        self.substepper = Substepper(self.solver)
+        self._control = Control(self.device)
         self._queue: deque[ToolPose] = deque()
         self._restart()
 
@@ -158,6 +171,16 @@ class Simulation:
             stats.cut = self.cut(sweep)
             stats.timings["cut"] = time.perf_counter() - t0
 
+        t0 = time.perf_counter()
+        self._set_tool(path)
+        stats.solver = self.substepper.frame(self._control, dt)
+        self._wrench = (stats.solver.force, stats.solver.torque)
+        stats.timings["substeps"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        self._deform_surface()
+        stats.timings["surface"] = time.perf_counter() - t0
+
         if self._surface_dirty:
             self._surface_dirty = False
             stats.surface_changed = True
@@ -166,6 +189,35 @@ class Simulation:
         self.frame += 1
         stats.triangles = len(self.body.surface()[1])
         return stats
+
+    def _set_tool(self, path: list[ToolPose]) -> None:
+        """The tool's contact capsule for this frame: its blade segment, swept from the
+        frame's first to its last pose; none before a first pose. Its radius is the shaft's
+        plus half a phyxel spacing, as a phyxel stands for the tissue around it."""
+        if not path:
+            self._control.radius = 0.0
+            return
+        tool = self.scene.tool
+        ends = np.array([tool.blade_start, tool.blade_end])
+
+        def capsule(pose: ToolPose) -> np.ndarray:
+            seg = pose.position + ends @ quat_to_matrix(pose.quat_xyzw).T
+            return np.vstack([seg, pose.position])
+
+        self._control.set_tool(capsule(path[0]), capsule(path[-1]),
+                               tool.shaft_radius + 0.5 * self.model.spacing)
+
+    def _deform_surface(self) -> None:
+        """Moves the surface with the phyxels: grid nodes by eq. 5, vertices from nodes."""
+        nodes = self.body.node_positions()
+        if self._coupling is None or self._coupling.count != len(nodes):
+            self._coupling = NodeCoupling(self.model, nodes)
+        node_u, node_grad = self._coupling.displacements(self.solver, self.substepper.state)
+        vertices = self.body.deform(node_u.numpy(), node_grad.numpy())
+        if (self._reported is None or len(self._reported) != len(vertices)
+                or np.abs(vertices - self._reported).max() > SURFACE_TOLERANCE):
+            self._reported = vertices.copy()
+            self._surface_dirty = True
 
     # -- output ------------------------------------------------------------------------------
 
@@ -177,6 +229,12 @@ class Simulation:
             from outside. A piece shares its vertices; the two walls of a cut have their own.
         """
         return self.body.surface()
+
+    def contact_wrench(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the tissue exerts on the tool, averaged over the last frame, tissue (world)
+        frame: force [N] (3,) and torque [N m] (3,) about the tool frame's origin. Zero when
+        the tool touches nothing. A haptic device renders this force as is."""
+        return self._wrench[0].copy(), self._wrench[1].copy()
 
     def cut_walls(self) -> np.ndarray:
         """Which triangles of ``surface()`` are walls of a cut, (T,) bool (the rest is the
@@ -196,14 +254,16 @@ class Simulation:
         tri = np.asarray(triangles, dtype=np.float64)
         if tri.ndim != 3 or tri.shape[1:] != (3, 3):
             raise ValueError(f"cut triangles must have shape (K, 3, 3), got {tri.shape}")
-        stats = self.body.cut(tri)  # world = rest until the solver deforms the body
+        stats = self.body.cut(tri)  # placed in rest space (see the module docstring)
         if stats.new_edges:
             self._surface_dirty = True
+            self._coupling = None  # the surface's node set changed
         return stats
 
     def reset(self) -> None:
         """Back to the uncut rest shape at time 0, with no queued poses."""
         self.body.reset()
+        self.substepper.reset()
         self._restart()
 
     def _restart(self) -> None:
@@ -212,8 +272,11 @@ class Simulation:
         self.frame = 0
         self.tool_pose: ToolPose | None = None
         self._surface_dirty = True
+        self._coupling: NodeCoupling | None = None
+        self._reported: np.ndarray | None = None
+        self._wrench = (np.zeros(3), np.zeros(3))
 
     @property
     def phyxel_count(self) -> int:
-        """Number of meshless samples (0 until the meshless solver exists)."""
-        return 0
+        """Number of meshless samples (phyxels)."""
+        return self.model.count

@@ -10,11 +10,22 @@ from surgical_cut.ros.node import SurgicalCutNode
 
 
 @pytest.fixture
-def node(rclpy_context):
+def node(rclpy_context, tmp_path):
+    """The node on the default scene with coarse phyxels at 10 frames/s: these tests count,
+    they do not time, and a frame must stay inside its budget on a busy 2-core machine."""
+    import yaml
     from rclpy.parameter import Parameter
 
+    from surgical_cut import default_scene_path
+
+    scene = yaml.safe_load(default_scene_path().read_text())
+    scene["resolution"]["phyxel_spacing"] = 0.01
+    path = tmp_path / "coarse_scene.yaml"
+    path.write_text(yaml.safe_dump(scene))
     n = SurgicalCutNode(context=rclpy_context,
-                        parameter_overrides=[Parameter("device", value="cpu")])
+                        parameter_overrides=[Parameter("device", value="cpu"),
+                                             Parameter("scene", value=str(path)),
+                                             Parameter("frame_rate", value=10.0)])
     yield n
     n.destroy_node()
 
@@ -68,6 +79,6 @@ def test_frames_over_budget_raise_a_warning(node, monkeypatch):
     node._on_frame()
     status = node.diagnostic_status()
     assert status.level == 1
-    assert status.message.startswith("2 of 2 frames over the 16.7 ms budget")
+    assert status.message.startswith("2 of 2 frames over the 100.0 ms budget")
     node._publish_diagnostics()  # a new window starts clean
     assert node.diagnostic_status().level == 0

@@ -36,9 +36,20 @@ def test_fake_tool_drives_node_and_a_client_receives_the_surface(
         rclpy_context, ros_env, processes, spin_until, tmp_path):
     import rclpy
 
+    import yaml
+
     summary = tmp_path / "timing.json"
+    # the default scene with coarse phyxels, heavy damping and no gravity: the body comes to
+    # rest soon after the tool leaves, so the last Marker and Mesh show the same surface
+    scene = yaml.safe_load(default_scene_path().read_text())
+    scene["resolution"]["phyxel_spacing"] = 0.01
+    scene["material"]["damping"] = 60.0
+    scene["gravity"] = [0.0, 0.0, 0.0]
+    scene_file = tmp_path / "scene.yaml"
+    scene_file.write_text(yaml.safe_dump(scene))
     node_proc = processes("surgical_cut.ros.node", {"device": "cpu", "diagnostics_period": 0.5,
-                                                   "summary_file": summary}, env=ros_env)
+                                                   "summary_file": summary,
+                                                   "scene": scene_file}, env=ros_env)
     client = rclpy.create_node("checker", context=rclpy_context)
     got = {"surface": None, "mesh": None, "diagnostics": []}
     client.create_subscription(Marker, "tissue/surface",
@@ -69,17 +80,25 @@ def test_fake_tool_drives_node_and_a_client_receives_the_surface(
 
         # the surface: a triangle list inside the scene, the mesh closed
         bounds = load_scene(default_scene_path()).bounds
-        marker = got["surface"]
+
+        found = []
+
+        def pair():
+            marker, mesh = got["surface"], got["mesh"]
+            points = np.array([(p.x, p.y, p.z) for p in marker.points])
+            v = np.array([(p.x, p.y, p.z) for p in mesh.vertices])
+            t = np.array([list(tri.vertex_indices) for tri in mesh.triangles])
+            if len(t) == len(points) // 3 and np.array_equal(v[t].reshape(-1, 3), points):
+                found[:] = [marker, points, v, t]
+            return bool(found)
+
+        assert spin_until(client, pair, 20.0), "the last Marker and Mesh differ"
+        marker, points, v, t = found
         assert marker.type == Marker.TRIANGLE_LIST and marker.header.frame_id == "tissue"
-        points = np.array([(p.x, p.y, p.z) for p in marker.points])
         assert len(points) > 0 and len(points) % 3 == 0
         assert np.isfinite(points).all()
-        assert (points >= bounds[0] - 1e-6).all() and (points <= bounds[1] + 1e-6).all()
-        mesh = got["mesh"]
-        v = np.array([(p.x, p.y, p.z) for p in mesh.vertices])
-        t = np.array([list(tri.vertex_indices) for tri in mesh.triangles])
-        assert len(t) == len(points) // 3
-        np.testing.assert_allclose(v[t].reshape(-1, 3), points)
+        push = 0.01  # the tool pushes the tissue aside as it cuts
+        assert (points >= bounds[0] - push).all() and (points <= bounds[1] + push).all()
         closed = trimesh.Trimesh(v, t, process=False)
         assert closed.is_watertight and closed.is_winding_consistent and closed.volume > 0
         # the blade's circle cut a cylinder out: two pieces, its walls coloured as cut

@@ -24,10 +24,40 @@ def test_default_scene_is_the_liver_like_block():
     assert scene.material.density == pytest.approx(1050, rel=0.05)
     assert scene.fixed_region.type == "end_faces" and scene.fixed_region.axis == 0
     assert scene.occlusion_samples_per_side == 16
-    # about 1-2 thousand phyxels at the paper's scale
+    # the paper's scale: about 800 phyxels
     phyxels = np.prod(np.asarray(scene.shape.size) / scene.resolution.phyxel_spacing)
-    assert 1000 <= phyxels <= 2000
+    assert 500 <= phyxels <= 1000
     np.testing.assert_allclose(scene.bounds, [[-0.03, -0.02, -0.01], [0.03, 0.02, 0.01]])
+
+
+@pytest.mark.parametrize("plasticity, key, words", [
+    ({"yield": 0.1, "creep": 1.0}, "material.plasticity.max", "missing"),
+    ({"yield": -0.1, "creep": 1.0, "max": 0.2}, "material.plasticity.yield", "[0.0, inf]"),
+    ({"yield": 0.1, "creep": 1.0, "max": 0.2, "rate": 1}, "material.plasticity.rate",
+     "unknown key"),
+    (0.3, "material.plasticity", "mapping"),
+])
+def test_bad_plasticity_names_its_key(scene_dict, plasticity, key, words):
+    bad = copy.deepcopy(scene_dict)
+    bad["material"]["plasticity"] = plasticity
+    with pytest.raises(SceneError, match=words.replace("[", r"\[").replace("]", r"\]")) as err:
+        load_scene(bad)
+    assert err.value.key == key
+
+
+def test_plasticity_and_one_clamped_end_are_read(scene_dict):
+    d = copy.deepcopy(scene_dict)
+    d["material"]["plasticity"] = {"yield": 0.05, "creep": 2.0, "max": 0.3}
+    d["fixed_region"]["ends"] = "low"
+    scene = load_scene(d)
+    p = scene.material.plasticity
+    assert (p.yield_strain, p.creep, p.max_strain) == (0.05, 2.0, 0.3)
+    assert scene.fixed_region.ends == "low"
+    assert load_scene(scene_dict).material.plasticity is None
+    lam, mu = scene.material.lame
+    e, nu = scene.material.youngs_modulus, scene.material.poisson_ratio
+    assert mu == pytest.approx(e / (2 * (1 + nu)))
+    assert lam + 2 * mu / 3 == pytest.approx(e / (3 * (1 - 2 * nu)))  # the bulk modulus
 
 
 def test_dict_and_file_give_the_same_scene(scene_dict):
@@ -62,6 +92,7 @@ _DELETE = object()
     ("resolution.grid_cell", 0.021, "resolution.grid_cell", "smallest extent"),
     ("fixed_region.axis", "w", "fixed_region.axis", "x, y, z"),
     ("fixed_region.depth", 0.04, "fixed_region.depth", "allowed range"),
+    ("fixed_region.ends", "left", "fixed_region.ends", "both, low, high"),
     ("tool.blade.end", [0.0, 0.0, 0.0], "tool.blade.end", "length > 0"),
     ("occlusion.samples_per_side", 16.5, "occlusion.samples_per_side", "integer in [1, 64]"),
     ("gravity", "down", "gravity", "list of 3"),

@@ -17,6 +17,7 @@ def _scene(shape, center=(0.0, 0.0, 0.0)):
     d = copy.deepcopy(BASE)
     d["tissue"] = {"shape": shape, "center": list(center)}
     d["fixed_region"] = {"type": "none"}
+    d["resolution"]["phyxel_spacing"] = 0.003  # thinner than the thinnest case
     return load_scene(d)
 
 

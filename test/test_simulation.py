@@ -37,12 +37,13 @@ def test_push_queues_and_step_consumes_every_pose(sim):
     assert sim.step(1 / 60).poses == 0
 
 
-def test_idle_frame_skips_every_stage(sim):
+def test_idle_frame_skips_poses_and_cut_but_the_body_moves(sim):
     sim.reset()
     first = sim.step(1 / 60)
     assert first.surface_changed
     idle = sim.step(1 / 60)
-    assert idle.timings == {} and not idle.surface_changed
+    assert set(idle.timings) == {"substeps", "surface"} and idle.poses == 0 and idle.cut is None
+    assert idle.surface_changed  # sagging under gravity
     assert sim.time == pytest.approx(2 / 60) and sim.frame == 2
 
 
@@ -55,7 +56,8 @@ def test_surface_is_the_closed_rest_shape(sim):
     mesh = trimesh.Trimesh(v, t, process=False)
     assert mesh.is_watertight and mesh.volume > 0
     lo, hi = sim.scene.bounds
-    assert (v >= lo - 1e-7).all() and (v <= hi + 1e-7).all()
+    rest = sim.body.rest_surface.vertices
+    assert (rest >= lo - 1e-7).all() and (rest <= hi + 1e-7).all()
 
 
 def test_quaternion_is_normalised_within_tolerance(sim):
@@ -113,3 +115,42 @@ def test_reset_returns_to_time_zero_and_drops_the_queue(sim):
     assert sim.time == 0.0 and sim.frame == 0 and sim.tool_pose is None
     stats = sim.step(1 / 60)
     assert stats.poses == 0 and stats.surface_changed
+
+
+def test_default_scene_sags_under_gravity_and_the_surface_follows(sim):
+    sim.reset()
+    rest = sim.body.rest_surface.vertices
+    for _ in range(20):
+        stats = sim.step(1 / 60)
+    assert stats.solver.substeps > 0 and stats.solver.time_scale == 1.0
+    v, t = sim.surface()
+    middle = np.abs(rest[:, 0]) < 0.005
+    ends = np.abs(rest[:, 0]) > 0.029
+    assert v[middle, 2].mean() - rest[middle, 2].mean() < -5e-4  # the middle sags
+    assert np.abs(v[ends] - rest[ends]).max() < 2e-4  # the clamped ends hold
+    assert trimesh.Trimesh(v, t, process=False).is_watertight
+    force, torque = sim.contact_wrench()
+    assert not force.any() and not torque.any()  # no tool yet
+
+
+def test_tool_pressed_on_the_top_dents_it_and_feels_the_push(sim):
+    def top_under_tool(with_tool):
+        sim.reset()
+        top = sim.scene.bounds[1, 2]
+        horizontal = [0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5)]  # the blade lies along x
+        for k in range(25):
+            if with_tool:
+                sim.push_tool_pose(k / 60, [-0.012, 0.0, top + 0.004 - 0.0004 * k], horizontal)
+            stats = sim.step(1 / 60)
+        v, _ = sim.surface()
+        rest = sim.body.rest_surface.vertices
+        under = (np.abs(rest[:, 1]) < 0.003) & (np.abs(rest[:, 0]) < 0.008) & (
+            rest[:, 2] > top - 1e-6)
+        return stats, (v[under, 2] - rest[under, 2]).mean()
+
+    free_stats, free_sag = top_under_tool(False)
+    stats, pressed_sag = top_under_tool(True)
+    assert free_stats.solver.contacts == 0 and stats.solver.contacts > 0
+    assert pressed_sag - free_sag < -5e-4  # [m] a dent beyond the sag under gravity
+    force, _ = sim.contact_wrench()
+    assert force[2] > 1e-3  # [N] the tissue pushes the tool up

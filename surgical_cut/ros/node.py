@@ -127,7 +127,8 @@ class SurgicalCutNode(Node):
         self.surface_pub = self.create_publisher(Marker, p["surface_topic"], SURFACE_QOS)
         self.mesh_pub = self.create_publisher(Mesh, p["mesh_topic"], SURFACE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_subscription(PoseStamped, p["pose_topic"], self._on_pose, POSE_QOS)
+        self._pose_sub = self.create_subscription(PoseStamped, p["pose_topic"], self._on_pose,
+                                                  POSE_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
 
         self.frame_rate = float(p["frame_rate"])
@@ -178,8 +179,18 @@ class SurgicalCutNode(Node):
         self.get_logger().info(response.message)
         return response
 
+    def _drain_poses(self) -> None:
+        """Takes every pose waiting in the subscription's queue. The executor takes one
+        message per subscription between timer callbacks, so a frame longer than the input's
+        period would otherwise see one pose per frame and the queue would overflow."""
+        sub = self._pose_sub
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                self._on_pose(taken[0])
+
     def _on_frame(self) -> None:
         start = time.perf_counter()
+        self._drain_poses()
         stats = self.sim.step(1.0 / self.frame_rate)
         timings = dict(stats.timings)
         if stats.cut is not None:

@@ -2,11 +2,12 @@
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-#: tool/measured_cp in: best effort, as haptic drivers publish. Keep last 50, not the 10 first
-#: planned: every pose between two frames feeds the blade sweep, and at 1 kHz a depth of 10
-#: lost about 30% of poses whenever the node's core was busy for over 10 ms (seen on the
-#: 2-core CI machine); 50 ms is three frames at 60 Hz.
-POSE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+#: tool/measured_cp in: best effort, as haptic drivers publish. Keep last 1000, not the 10 first
+#: planned: every pose between two frames feeds the blade sweep, the node drains the queue
+#: once per frame, and a frame of the solver on a 2-core CPU can take 100 ms; at 1 kHz a
+#: depth of 10 lost about 30% of poses whenever the node's core was busy for over 10 ms.
+#: 1000 poses hold one second of a 1 kHz stream (about 100 kB).
+POSE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.VOLATILE)
 

@@ -1,0 +1,9 @@
+"""Meshless elastic body (Müller et al. 2004 MLS phyxels) on Warp: Model / State / Solver."""
+
+from .coupling import NodeCoupling
+from .model import Model, State
+from .sampling import PhyxelSamples, sample_phyxels
+from .solver import Control, Solver, Substepper, SubstepStats
+
+__all__ = ["Model", "State", "Solver", "Control", "Substepper", "SubstepStats",
+           "NodeCoupling", "PhyxelSamples", "sample_phyxels"]

@@ -1,0 +1,465 @@
+"""Warp kernels of the meshless (MLS) elastic solver, after Müller et al. 2004.
+
+Forward-only kernels (no adjoints): they mutate locals in loops.
+
+Conventions (used everywhere in ``meshless/`` and its oracle ``reference/meshless.py``):
+
+- phyxel ``i`` has a row ``offsets[i]:offsets[i+1]`` of neighbours ``j = neighbours[k]``
+  (CSR, ``i`` itself excluded); ``x_ij = rest[j] - rest[i]`` [m];
+- kernel weight ``w_ij = pair_weights[k] * (1 - |x_ij|^2 / h_i^2)^3`` for ``|x_ij| < h_i``;
+  ``pair_weights`` is 1 unless a cut hides ``j`` from ``i`` (occlusion disks);
+- moment matrix ``A_i = sum_j w_ij x_ij x_ij^T`` (eq. 4) and ``d_ij = A_i^-1 x_ij w_ij``, so the
+  displacement gradient ``D_i = sum_j (u_j - u_i) d_ij^T`` (``D[a, b] = du_a / dx_b``, the
+  transpose of the paper's ``grad u``) and the deformation gradient ``F_i = I + D_i``;
+- energy of a phyxel ``vol_i * psi(F_i)`` with psi the St. Venant-Kirchhoff density of
+  (``lam - kv``, ``mu``) plus Müller's volume term ``kv/2 (det F - 1)^2``: at small strain this
+  is linear elasticity with (``lam``, ``mu``) exactly; the volume term keeps an inverted phyxel
+  from resting (StVK alone has zero energy at a reflection);
+- ``d_ij`` comes from a quadratic least-squares fit (see ``compute_mls_matrices``), which
+  extends eq. 4 so that faces, where neighbours are one-sided, bend as stiffly as they
+  should; eq. 4's linear fit is the fallback where neighbours are too few;
+- plus a stabilisation energy ``vol_i ks/2 sum_j c_ij |e_ij|^2`` with ``e_ij = u_j - u_i -
+  D_i x_ij``, the part of the neighbours' motion an affine map misses, and
+  ``c_ij = w_ij / tr(A_i)``: without it the zero-energy modes of nodal integration (a phyxel
+  whose own displacement does not enter its gradient when ``sum_j d_ij = 0``) go unresisted;
+  it vanishes for affine (and rigid) motion;
+- forces are the exact gradient of that energy: with ``G_i = ks sum_j c_ij e_ij x_ij^T`` and
+  ``Q_i = vol_i (P_i - G_i)`` (``P = dpsi/dF``, first Piola-Kirchhoff stress),
+  ``f_j -= Q_i d_ij + vol_i ks c_ij e_ij`` for each neighbour and
+  ``f_i += Q_i sum_j d_ij + vol_i ks sum_j c_ij e_ij``. They sum to zero and conserve
+  energy under symplectic Euler.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def compute_kernel_weight(r: float, h: float):
+    """Unnormalised poly6 shape (1 - r^2/h^2)^3 on [0, h): A^-1 cancels any scale."""
+    if r >= h:
+        return 0.0
+    q = 1.0 - (r * r) / (h * h)
+    return q * q * q
+
+
+@wp.func
+def compute_displacement_gradient(i: int, rest: wp.array(dtype=wp.vec3),
+                                  x: wp.array(dtype=wp.vec3), offsets: wp.array(dtype=wp.int32),
+                                  neighbours: wp.array(dtype=wp.int32),
+                                  d: wp.array(dtype=wp.vec3)):
+    """D_i = sum_j (u_j - u_i) d_ij^T [-], mat33 (eq. 4)."""
+    ui = x[i] - rest[i]
+    grad = wp.mat33(0.0)
+    for k in range(offsets[i], offsets[i + 1]):
+        j = neighbours[k]
+        grad += wp.outer(x[j] - rest[j] - ui, d[k])
+    return grad
+
+
+@wp.func
+def compute_cofactor(f: wp.mat33):
+    """d det(F) / dF: columns f1 x f2 style, [m^0], mat33."""
+    c0 = wp.vec3(f[0, 0], f[1, 0], f[2, 0])
+    c1 = wp.vec3(f[0, 1], f[1, 1], f[2, 1])
+    c2 = wp.vec3(f[0, 2], f[1, 2], f[2, 2])
+    return wp.matrix_from_cols(wp.cross(c1, c2), wp.cross(c2, c0), wp.cross(c0, c1))
+
+
+@wp.func
+def compute_closest_on_segment(p: wp.vec3, a: wp.vec3, b: wp.vec3):
+    """Closest point to ``p`` on segment ``ab`` [m]."""
+    ab = b - a
+    denom = wp.dot(ab, ab)
+    t = float(0.0)
+    if denom > 0.0:
+        t = wp.clamp(wp.dot(p - a, ab) / denom, 0.0, 1.0)
+    return a + t * ab
+
+
+@wp.kernel
+def compute_support_radii(grid: wp.uint64, points: wp.array(dtype=wp.vec3),
+                          queries: wp.array(dtype=wp.vec3), k_min: int, r_max: float,
+                          scale: float, self_query: int, radii: wp.array(dtype=float)):
+    """radii[q] = scale * (distance at which ``k_min`` points lie within), by bisection;
+    at most ``scale * r_max`` [m] where there are fewer points than that (thin or sparse)."""
+    q = wp.tid()
+    p = queries[q]
+    lo = float(0.0)
+    hi = r_max
+    for _it in range(16):
+        mid = 0.5 * (lo + hi)
+        count = int(0)
+        query = wp.hash_grid_query(grid, p, mid)
+        j = int(0)
+        while wp.hash_grid_query_next(query, j):
+            if (self_query == 0 or j != q) and wp.length(points[j] - p) < mid:
+                count += 1
+        if count >= k_min:
+            hi = mid
+        else:
+            lo = mid
+    radii[q] = scale * hi
+
+
+@wp.kernel
+def count_neighbours(grid: wp.uint64, points: wp.array(dtype=wp.vec3),
+                     queries: wp.array(dtype=wp.vec3), radii: wp.array(dtype=float),
+                     self_query: int, counts: wp.array(dtype=wp.int32)):
+    """counts[q] = points strictly within radii[q] of queries[q] (q itself excluded)."""
+    q = wp.tid()
+    p = queries[q]
+    h = radii[q]
+    count = int(0)
+    query = wp.hash_grid_query(grid, p, h)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if (self_query == 0 or j != q) and wp.length(points[j] - p) < h:
+            count += 1
+    counts[q] = count
+
+
+@wp.kernel
+def fill_neighbours(grid: wp.uint64, points: wp.array(dtype=wp.vec3),
+                    queries: wp.array(dtype=wp.vec3), radii: wp.array(dtype=float),
+                    self_query: int, offsets: wp.array(dtype=wp.int32),
+                    neighbours: wp.array(dtype=wp.int32)):
+    """Writes the rows that ``count_neighbours`` counted into ``neighbours``."""
+    q = wp.tid()
+    p = queries[q]
+    h = radii[q]
+    k = offsets[q]
+    query = wp.hash_grid_query(grid, p, h)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if (self_query == 0 or j != q) and wp.length(points[j] - p) < h:
+            neighbours[k] = j
+            k += 1
+
+
+# float64: the fit must reproduce linear fields to float32 round-off, which a float32
+# factorisation of the 9 x 9 moment matrix does not (errors of 1e-4 were seen).
+mat99 = wp.types.matrix(shape=(9, 9), dtype=wp.float64)
+vec9 = wp.types.vector(length=9, dtype=wp.float64)
+mat93 = wp.types.matrix(shape=(9, 3), dtype=wp.float64)
+
+
+@wp.func
+def compute_quadratic_basis(xij: wp.vec3, h: float):
+    """Relative quadratic basis scaled by the support, so that M is well conditioned [-]."""
+    p = wp.vec3d(xij) / wp.float64(h)
+    return vec9(p[0], p[1], p[2], p[0] * p[0], p[1] * p[1], p[2] * p[2], p[0] * p[1],
+                p[1] * p[2], p[2] * p[0])
+
+
+@wp.func
+def compute_linear_inverse(a: wp.mat33, rank_tolerance: float):
+    """Eigen pseudo-inverse of a symmetric A: eigenvalues below ``rank_tolerance`` times the
+    largest are dropped. Returns (A^+, 1 if any was dropped)."""
+    q = wp.mat33()
+    lam = wp.vec3()
+    wp.eig3(a, q, lam)
+    top = wp.max(lam[0], wp.max(lam[1], lam[2]))
+    inv = wp.mat33(0.0)
+    flag = int(0)
+    for col in range(3):
+        axis = wp.vec3(q[0, col], q[1, col], q[2, col])
+        if top > 0.0 and lam[col] > rank_tolerance * top:
+            inv += wp.outer(axis, axis) / lam[col]
+        else:
+            flag = 1
+    return inv, flag
+
+
+@wp.kernel
+def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=float),
+                         offsets: wp.array(dtype=wp.int32),
+                         neighbours: wp.array(dtype=wp.int32),
+                         pair_weights: wp.array(dtype=float), rank_tolerance: float,
+                         d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
+                         c: wp.array(dtype=float), basis: wp.array(dtype=wp.int32)):
+    """Gradient weights d_ij [1/m] per neighbour, their sum per phyxel, and the
+    stabilisation weights c_ij = w_ij / tr(A_i) [1/m^2].
+
+    The gradient is that of a weighted least-squares fit of u_j - u_i by a quadratic
+    polynomial in x_ij (9 terms; the fit of eq. 4 extended, so that a bending field, quadratic,
+    has the exact gradient even at a face where the neighbours are one-sided): d_ij holds the
+    gradient rows of M^-1 q(x_ij) w_ij. Its Cholesky factorisation is checked pivot by pivot;
+    a phyxel whose neighbours cannot carry a quadratic (``basis[i] = 1``) falls back to the
+    linear fit of eq. 4, d_ij = A^+ x_ij w_ij, and where even A_i is not of full rank (e.g.
+    one-phyxel sheet) its eigen pseudo-inverse drops the missing directions
+    (``basis[i] = 2``). A phyxel without weighted neighbours has no gradient (``basis[i] = 2``).
+    """
+    i = wp.tid()
+    x = rest[i]
+    h = radii[i]
+    a = wp.mat33(0.0)
+    m = mat99(0.0)
+    for k in range(offsets[i], offsets[i + 1]):
+        xij = rest[neighbours[k]] - x
+        w = compute_kernel_weight(wp.length(xij), h) * pair_weights[k]
+        a += w * wp.outer(xij, xij)
+        q = compute_quadratic_basis(xij, h)
+        m += wp.float64(w) * wp.outer(q, q)
+    # Cholesky m = L L^T in place (lower triangle), with a relative pivot test
+    top = wp.float64(0.0)
+    for r in range(9):
+        top = wp.max(top, m[r, r])
+    tol = wp.float64(rank_tolerance * rank_tolerance) * top
+    quadratic = int(1)
+    if top <= wp.float64(0.0):
+        quadratic = 0
+    for col in range(9):
+        if quadratic == 1:
+            piv = m[col, col]
+            for t in range(col):
+                piv -= m[col, t] * m[col, t]
+            if piv <= tol:
+                quadratic = 0
+            else:
+                piv = wp.sqrt(piv)
+                m[col, col] = piv
+                for r in range(col + 1, 9):
+                    v = m[r, col]
+                    for t in range(col):
+                        v -= m[r, t] * m[col, t]
+                    m[r, col] = v / piv
+    # columns z_b = M^-1 e_b, b = 0..2 (the gradient rows, M symmetric)
+    z = mat93()
+    if quadratic == 1:
+        for b in range(3):
+            y = vec9()
+            for r in range(9):
+                v = wp.float64(0.0)
+                if r == b:
+                    v = wp.float64(1.0)
+                for t in range(r):
+                    v -= m[r, t] * y[t]
+                y[r] = v / m[r, r]
+            for rr in range(9):
+                r = 8 - rr
+                v = y[r]
+                for t in range(r + 1, 9):
+                    v -= m[t, r] * z[t, b]
+                z[r, b] = v / m[r, r]
+    inv = wp.mat33(0.0)
+    flag = int(0)
+    if quadratic == 0:
+        inv, flag = compute_linear_inverse(a, rank_tolerance)
+        basis[i] = 1 + flag
+    else:
+        basis[i] = 0
+    trace = wp.trace(a)
+    total = wp.vec3(0.0)
+    for k in range(offsets[i], offsets[i + 1]):
+        xij = rest[neighbours[k]] - x
+        w = compute_kernel_weight(wp.length(xij), h) * pair_weights[k]
+        dk = inv * xij * w
+        if quadratic == 1:
+            q = compute_quadratic_basis(xij, h)
+            dk = wp.vec3(wp.float64(w / h) * (wp.transpose(z) * q))
+        d[k] = dk
+        total += dk
+        c[k] = 0.0
+        if trace > 0.0:
+            c[k] = w / trace
+    d_sum[i] = total
+
+
+@wp.kernel
+def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
+                          offsets: wp.array(dtype=wp.int32),
+                          neighbours: wp.array(dtype=wp.int32), d: wp.array(dtype=wp.vec3),
+                          d_sum: wp.array(dtype=wp.vec3), c: wp.array(dtype=float),
+                          volume: wp.array(dtype=float), lam_stvk: float, mu: float, kv: float,
+                          ks: float, plastic_yield: float, plastic_creep: float,
+                          plastic_max: float, dt: float, plastic_in: wp.array(dtype=wp.mat33),
+                          plastic_out: wp.array(dtype=wp.mat33),
+                          own_force: wp.array(dtype=wp.vec3), pair_force: wp.array(dtype=wp.vec3),
+                          counters: wp.array(dtype=wp.int32)):
+    """Forces [N] of phyxel i's energy: on itself (``own_force[i]``) and, per neighbour edge
+    k, ``pair_force[k]``, which the neighbour receives with a minus sign.
+
+    Plasticity (Müller 2004) runs when ``plastic_in`` has one entry per phyxel: elastic
+    strain above ``plastic_yield`` creeps into the plastic strain at ``plastic_creep`` [1/s],
+    capped at ``plastic_max``. ``counters[0]`` counts inverted phyxels (det F <= 0).
+    """
+    i = wp.tid()
+    ui = x[i] - rest[i]
+    grad = compute_displacement_gradient(i, rest, x, offsets, neighbours, d)
+    f = wp.identity(n=3, dtype=float) + grad
+    strain = 0.5 * (wp.transpose(f) * f - wp.identity(n=3, dtype=float))
+    if plastic_in.shape[0] > 0:
+        ep = plastic_in[i]
+        elastic = strain - ep
+        norm = wp.sqrt(wp.ddot(elastic, elastic))
+        if norm > plastic_yield:
+            ep += (dt * plastic_creep) * elastic
+        norm_p = wp.sqrt(wp.ddot(ep, ep))
+        if norm_p > plastic_max:
+            ep *= plastic_max / norm_p
+        plastic_out[i] = ep
+        strain -= ep
+    s = (lam_stvk * wp.trace(strain)) * wp.identity(n=3, dtype=float) + (2.0 * mu) * strain
+    j = wp.determinant(f)
+    sv = volume[i] * (f * s + (kv * (j - 1.0)) * compute_cofactor(f))
+    if j <= 0.0:
+        wp.atomic_add(counters, 0, 1)
+    ksv = ks * volume[i]
+    # the misses first (parked in pair_force), with G = sum_j c_ij e_ij x_ij^T
+    g = wp.mat33(0.0)
+    own = wp.vec3(0.0)
+    for k in range(offsets[i], offsets[i + 1]):
+        nb = neighbours[k]
+        xij = rest[nb] - rest[i]
+        miss = (ksv * c[k]) * (x[nb] - rest[nb] - ui - grad * xij)
+        pair_force[k] = miss
+        g += wp.outer(miss, xij)
+        own += miss
+    sv -= g
+    own += sv * d_sum[i]
+    for k in range(offsets[i], offsets[i + 1]):
+        pair_force[k] = pair_force[k] + sv * d[k]
+    own_force[i] = own
+
+
+@wp.kernel
+def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec3),
+                      mass: wp.array(dtype=float), fixed: wp.array(dtype=wp.int32),
+                      own_force: wp.array(dtype=wp.vec3), pair_force: wp.array(dtype=wp.vec3),
+                      rev_offsets: wp.array(dtype=wp.int32), rev_edge: wp.array(dtype=wp.int32),
+                      gravity: wp.vec3, damping: float, dt: float, speed_limit: float,
+                      tool: wp.array(dtype=wp.vec3), tool_radius: float, alpha: float,
+                      x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
+                      wrench: wp.array(dtype=wp.vec3), counters: wp.array(dtype=wp.int32)):
+    """One symplectic-Euler substep of a phyxel, with tool contact.
+
+    The elastic force on ``j`` is its own term minus the pair forces of the rows that list it
+    (reverse CSR: ``rev_edge`` in edge order), a sum in a fixed order (bit-reproducible runs).
+    Damping is implicit (``v / (1 + c dt)``). Speeds above ``speed_limit`` [m/s] are clamped
+    and counted in ``counters[1]``.
+
+    ``tool`` holds the blade capsule's segment at the frame's start and end, and the tool
+    origin at both: (a0, b0, a1, b1, o0, o1) [m]; this substep sees them blended at ``alpha``.
+    A phyxel inside the capsule (radius ``tool_radius`` [m]) is moved onto its surface with a
+    velocity that matches; the impulse, with the sign of the tissue's push on the tool, is
+    summed into ``wrench`` (force impulse [N s], torque impulse about the tool origin [N m s])
+    and ``counters[2]`` counts contacts.
+    """
+    j = wp.tid()
+    if fixed[j] != 0:
+        x_out[j] = x_in[j]
+        v_out[j] = wp.vec3(0.0)
+        return
+    m = mass[j]
+    force = m * gravity + own_force[j]
+    for r in range(rev_offsets[j], rev_offsets[j + 1]):
+        force -= pair_force[rev_edge[r]]
+    v = (v_in[j] + (dt / m) * force) / (1.0 + damping * dt)
+    speed = wp.length(v)
+    if speed > speed_limit:
+        v *= speed_limit / speed
+        wp.atomic_add(counters, 1, 1)
+    p = x_in[j] + dt * v
+    if tool_radius > 0.0:
+        a = wp.lerp(tool[0], tool[2], alpha)
+        b = wp.lerp(tool[1], tool[3], alpha)
+        c = compute_closest_on_segment(p, a, b)
+        gap = p - c
+        dist = wp.length(gap)
+        if dist < tool_radius:
+            n = wp.vec3(0.0)
+            if dist > 1.0e-9:
+                n = gap / dist
+            else:  # on the axis: leave sideways
+                n = wp.normalize(wp.cross(b - a, wp.vec3(0.577, 0.578, 0.577)))
+            surface = c + tool_radius * n
+            push = surface - p
+            v += push / dt
+            impulse = -(m / dt) * push
+            wp.atomic_add(wrench, 0, impulse)
+            wp.atomic_add(wrench, 1, wp.cross(surface - wp.lerp(tool[4], tool[5], alpha),
+                                              impulse))
+            wp.atomic_add(counters, 2, 1)
+            p = surface
+    x_out[j] = p
+    v_out[j] = v
+
+
+@wp.kernel
+def compute_displacement_gradients(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
+                                   offsets: wp.array(dtype=wp.int32),
+                                   neighbours: wp.array(dtype=wp.int32),
+                                   d: wp.array(dtype=wp.vec3),
+                                   gradients: wp.array(dtype=wp.mat33)):
+    """D_i per phyxel [-], mat33 (for the surface coupling and the strain energy)."""
+    i = wp.tid()
+    gradients[i] = compute_displacement_gradient(i, rest, x, offsets, neighbours, d)
+
+
+@wp.kernel
+def compute_strain_energy(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
+                          offsets: wp.array(dtype=wp.int32),
+                          neighbours: wp.array(dtype=wp.int32), d: wp.array(dtype=wp.vec3),
+                          c: wp.array(dtype=float), volume: wp.array(dtype=float),
+                          lam_stvk: float, mu: float, kv: float, ks: float,
+                          energy: wp.array(dtype=float)):
+    """energy[i] = vol_i (psi(F_i) + ks/2 sum_j c_ij |e_ij|^2) [J] (plastic strain ignored)."""
+    i = wp.tid()
+    grad = compute_displacement_gradient(i, rest, x, offsets, neighbours, d)
+    f = wp.identity(n=3, dtype=float) + grad
+    e = 0.5 * (wp.transpose(f) * f - wp.identity(n=3, dtype=float))
+    tr = wp.trace(e)
+    j = wp.determinant(f) - 1.0
+    ui = x[i] - rest[i]
+    stab = float(0.0)
+    for k in range(offsets[i], offsets[i + 1]):
+        nb = neighbours[k]
+        miss = x[nb] - rest[nb] - ui - grad * (rest[nb] - rest[i])
+        stab += c[k] * wp.dot(miss, miss)
+    energy[i] = volume[i] * (0.5 * lam_stvk * tr * tr + mu * wp.ddot(e, e) + 0.5 * kv * j * j
+                             + 0.5 * ks * stab)
+
+
+@wp.kernel
+def interpolate_node_displacements(node_rest: wp.array(dtype=wp.vec3),
+                                   rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
+                                   gradients: wp.array(dtype=wp.mat33),
+                                   offsets: wp.array(dtype=wp.int32),
+                                   phyxels: wp.array(dtype=wp.int32),
+                                   weights: wp.array(dtype=float),
+                                   node_u: wp.array(dtype=wp.vec3),
+                                   node_grad: wp.array(dtype=wp.mat33)):
+    """Eq. 5: u_n = sum_i w_ni (u_i + D_i (x_n - x_i)) / sum_i w_ni [m], and the same mean of
+    D_i as the node's gradient; zero for a node that sees no phyxel."""
+    n = wp.tid()
+    xn = node_rest[n]
+    su = wp.vec3(0.0)
+    sg = wp.mat33(0.0)
+    sw = float(0.0)
+    for k in range(offsets[n], offsets[n + 1]):
+        i = phyxels[k]
+        w = weights[k]
+        g = gradients[i]
+        su += w * (x[i] - rest[i] + g * (xn - rest[i]))
+        sg += w * g
+        sw += w
+    if sw > 0.0:
+        node_u[n] = su / sw
+        node_grad[n] = sg / sw
+    else:
+        node_u[n] = wp.vec3(0.0)
+        node_grad[n] = wp.mat33(0.0)
+
+
+@wp.kernel
+def compute_node_weights(node_rest: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec3),
+                         radii: wp.array(dtype=float), offsets: wp.array(dtype=wp.int32),
+                         phyxels: wp.array(dtype=wp.int32), weights: wp.array(dtype=float)):
+    """Kernel weight of each node-phyxel pair, before visibility scales it [-]."""
+    n = wp.tid()
+    for k in range(offsets[n], offsets[n + 1]):
+        weights[k] = compute_kernel_weight(wp.length(rest[phyxels[k]] - node_rest[n]), radii[n])

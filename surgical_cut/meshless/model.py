@@ -1,0 +1,173 @@
+"""Model (rest state: phyxels, neighbours, MLS matrices, material) and State (x, v) of the
+meshless body."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from ..scene import Material
+from .kernels import (compute_mls_matrices, compute_support_radii, count_neighbours,
+                      fill_neighbours)
+from .sampling import PhyxelSamples
+
+__all__ = ["Model", "State", "Neighbourhoods", "find_neighbourhoods"]
+
+#: A phyxel's support radius is SUPPORT_SCALE times the distance holding its SUPPORT_POINTS
+#: nearest phyxels: about 2.1 spacings inside a lattice and on its faces (32 neighbours
+#: inside), wider at edges and corners so that they too have enough well-spread neighbours
+#: for the quadratic fit (Müller 2004 §4 picks h from the local density the same way).
+SUPPORT_POINTS = 10
+SUPPORT_SCALE = 1.5
+#: ...but never more than this many spacings (a thin sheet or a lonely phyxel stays local).
+SUPPORT_MAX_SPACINGS = 4.0
+#: Stiffness of the stabilisation term (see kernels.py), as a multiple of mu.
+STABILISATION = 0.5
+#: Eigenvalues of A_i below this fraction of its largest are not inverted (regularised).
+RANK_TOLERANCE = 1e-3
+
+
+@dataclass
+class Neighbourhoods:
+    """Points near each query point: ``radii`` [m] (Q,), CSR ``offsets`` (Q+1,) int32 and
+    ``indices`` (E,) int32 into the searched points; device arrays."""
+
+    radii: wp.array
+    offsets: wp.array
+    indices: wp.array
+    counts: np.ndarray  # (Q,) host copy, for statistics
+
+
+def find_neighbourhoods(grid: wp.HashGrid, points: wp.array, queries: wp.array, k_min: int,
+                        r_max: float, scale: float, self_query: bool,
+                        device: str) -> Neighbourhoods:
+    """Adaptive neighbourhoods on the device: each query's radius is ``scale`` times the
+    distance that holds its ``k_min`` nearest points (capped at ``scale * r_max``), and its
+    row lists the points strictly inside that radius (itself excluded when ``self_query``)."""
+    n = len(queries)
+    radii = wp.zeros(n, dtype=float, device=device)
+    counts = wp.zeros(n, dtype=wp.int32, device=device)
+    flag = int(self_query)
+    if n:
+        wp.launch(compute_support_radii, dim=n,
+                  inputs=[grid.id, points, queries, k_min, r_max, scale, flag],
+                  outputs=[radii], device=device)
+        wp.launch(count_neighbours, dim=n, inputs=[grid.id, points, queries, radii, flag],
+                  outputs=[counts], device=device)
+    host_counts = counts.numpy()
+    offsets_np = np.zeros(n + 1, np.int32)
+    np.cumsum(host_counts, out=offsets_np[1:])
+    offsets = wp.array(offsets_np, dtype=wp.int32, device=device)
+    indices = wp.zeros(max(int(offsets_np[-1]), 1), dtype=wp.int32, device=device)
+    if n:
+        wp.launch(fill_neighbours, dim=n, inputs=[grid.id, points, queries, radii, flag, offsets],
+                  outputs=[indices], device=device)
+    return Neighbourhoods(radii, offsets, indices, host_counts)
+
+
+@dataclass
+class State:
+    """Per-step state: positions ``x`` [m] and velocities ``v`` [m/s], (N,) vec3; plastic
+    strain ``plastic`` (N,) mat33, or empty when the material is elastic."""
+
+    x: wp.array
+    v: wp.array
+    plastic: wp.array
+
+    def assign(self, other: "State") -> None:
+        """Copies ``other`` into this state's arrays (no allocation)."""
+        wp.copy(self.x, other.x)
+        wp.copy(self.v, other.v)
+        if self.plastic.shape[0]:
+            wp.copy(self.plastic, other.plastic)
+
+
+class Model:
+    """Static description of the meshless body on one device.
+
+    Arrays (device): ``rest`` [m] (N,) vec3, ``mass`` [kg], ``volume`` [m^3] and ``radii``
+    (support h_i) [m] (N,) float, ``fixed`` (N,) int32; neighbour CSR ``offsets`` (N+1,),
+    ``neighbours`` (E,); per-edge ``pair_weights`` (E,) float (1 = fully visible) and
+    ``d`` (E,) vec3 [1/m] with ``d_sum`` (N,) vec3 and stabilisation weights ``c`` (E,)
+    [1/m^2] (see ``kernels.py``); reverse CSR ``rev_offsets`` (N+1,), ``rev_edge`` (E,).
+    Material: ``lam_stvk``, ``mu``, ``kv``, ``ks`` [Pa] and the plasticity numbers.
+
+    Counts (host): ``linear_fallback`` phyxels whose gradient is the linear fit of eq. 4 (too
+    few neighbours for the quadratic one), ``regularised`` those whose A_i was not of full rank
+    either (pseudo-inverse), ``few_neighbours`` those with 3 or fewer neighbours.
+    """
+
+    def __init__(self, samples: PhyxelSamples, material: Material, spacing: float,
+                 device: str = "cpu"):
+        self.device = device
+        self.spacing = float(spacing)
+        self.count = len(samples.positions)
+        n = self.count
+        self.rest = wp.array(samples.positions, dtype=wp.vec3, device=device)
+        self.mass = wp.array(samples.mass, dtype=float, device=device)
+        self.volume = wp.array(samples.volume, dtype=float, device=device)
+        self.fixed = wp.array(samples.fixed.astype(np.int32), dtype=wp.int32, device=device)
+        self.fixed_count = int(samples.fixed.sum())
+        self.total_mass = float(samples.mass.sum())
+
+        lam, mu = material.lame
+        self.mu = mu
+        self.kv = lam  # all of the bulk stiffness beyond 2mu/3 in the volume term
+        self.lam_stvk = lam - self.kv
+        self.ks = STABILISATION * mu
+        self.density = material.density
+        self.wave_speed = float(np.sqrt((lam + 2 * mu) / material.density))  # P wave [m/s]
+        plastic = material.plasticity
+        self.plasticity = plastic
+        self.plastic_numbers = ((plastic.yield_strain, plastic.creep, plastic.max_strain)
+                                if plastic else (0.0, 0.0, 0.0))
+
+        r_max = SUPPORT_MAX_SPACINGS * self.spacing / SUPPORT_SCALE
+        self.grid = wp.HashGrid(128, 128, 128, device=device)
+        self.grid.build(self.rest, radius=2.0 * self.spacing)
+        hood = find_neighbourhoods(self.grid, self.rest, self.rest, SUPPORT_POINTS, r_max,
+                                   SUPPORT_SCALE, True, device)
+        self.radii, self.offsets, self.neighbours = hood.radii, hood.offsets, hood.indices
+        self.neighbour_counts = hood.counts
+        self.few_neighbours = int((hood.counts <= 3).sum())
+        self.edge_count = int(hood.counts.sum())
+        self.pair_weights = wp.full(max(self.edge_count, 1), 1.0, dtype=float, device=device)
+        self.d = wp.zeros(max(self.edge_count, 1), dtype=wp.vec3, device=device)
+        self.d_sum = wp.zeros(n, dtype=wp.vec3, device=device)
+        self.c = wp.zeros(max(self.edge_count, 1), dtype=float, device=device)
+        self._basis = wp.zeros(n, dtype=wp.int32, device=device)
+        self._reverse()
+        self.update_mls()
+
+    def _reverse(self) -> None:
+        """Reverse CSR: for each phyxel j, the edges of the rows that list j, in edge order
+        (a stable sort, so the force gather has a fixed order)."""
+        n, e = self.count, self.edge_count
+        targets = self.neighbours.numpy()[:e]
+        order = np.argsort(targets, kind="stable").astype(np.int32)
+        rev_offsets = np.zeros(n + 1, np.int32)
+        np.cumsum(np.bincount(targets, minlength=n), out=rev_offsets[1:])
+        d = self.device
+        self.rev_offsets = wp.array(rev_offsets, dtype=wp.int32, device=d)
+        self.rev_edge = wp.array(order if e else np.zeros(1, np.int32), dtype=wp.int32, device=d)
+
+    def update_mls(self) -> None:
+        """Recomputes A_i^-1 and ``d`` from ``pair_weights`` (after a cut changed them)."""
+        if self.count:
+            wp.launch(compute_mls_matrices, dim=self.count,
+                      inputs=[self.rest, self.radii, self.offsets, self.neighbours,
+                              self.pair_weights, RANK_TOLERANCE],
+                      outputs=[self.d, self.d_sum, self.c, self._basis], device=self.device)
+        basis = self._basis.numpy()
+        self.linear_fallback = int((basis == 1).sum())
+        self.regularised = int((basis == 2).sum())
+
+    def state(self) -> State:
+        """A state at rest: x = rest, v = 0, no plastic strain."""
+        d = self.device
+        plastic_len = self.count if self.plasticity else 0
+        return State(wp.clone(self.rest), wp.zeros(self.count, dtype=wp.vec3, device=d),
+                     wp.zeros(plastic_len, dtype=wp.mat33, device=d))
+

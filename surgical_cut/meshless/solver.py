@@ -1,0 +1,259 @@
+"""Explicit meshless solver: ``Solver.step(state_in, state_out, control, dt)`` is one substep;
+``Substepper`` runs a frame of substeps (captured as a CUDA graph on GPUs).
+
+Stability rule: symplectic Euler is stable for ``dt < 2 / omega_max``, omega_max the highest
+angular frequency of the linearised body; the solver measures it (power iteration at rest)
+and takes ``dt <= SAFETY * 2 / omega_max``. On a lattice omega_max is about a few
+``c / spacing``, ``c = sqrt((lam + 2 mu) / rho)`` the P-wave speed, so substeps scale with the
+wave speed and the spacing (``test_meshless_solver.py`` pins the rule at nu = 0.45, 0.49 and
+for a stiff material).
+A frame of ``frame_dt`` takes ``ceil(frame_dt / stable_dt)`` substeps; where that exceeds
+``max_substeps`` the frame advances only ``max_substeps * stable_dt`` of simulated time
+(slow motion, reported as ``time_scale < 1``) instead of taking an unstable step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .kernels import (compute_displacement_gradients, compute_phyxel_forces,
+                      compute_strain_energy, integrate_phyxels)
+from .model import Model, State
+
+__all__ = ["Control", "Solver", "Substepper", "SubstepStats", "SAFETY", "MAX_SUBSTEPS"]
+
+#: Fraction of the explicit limit 2 / omega_max that a substep may take (margin for the
+#: stiffening of large deformations and the rounding of the power iteration).
+SAFETY = 0.7
+#: Most substeps in one frame before the frame goes into slow motion.
+MAX_SUBSTEPS = 1000
+#: A phyxel may move at most this many spacings in a substep (beyond: clamped, counted).
+SPEED_LIMIT_SPACINGS = 0.5
+
+
+class Control:
+    """What drives a frame from outside: the tool's contact capsule.
+
+    ``tool`` (6,) vec3 on the device: capsule segment ends at the frame's start and end, and
+    the tool origin at both (a0, b0, a1, b1, o0, o1) [m]; ``radius`` [m], 0 for no contact.
+    """
+
+    def __init__(self, device: str):
+        self.tool = wp.zeros(6, dtype=wp.vec3, device=device)
+        self.radius = 0.0
+
+    def set_tool(self, start: np.ndarray, end: np.ndarray, radius: float) -> None:
+        """Sets the capsule: ``start``/``end`` are (a, b, origin) (3, 3) [m] at the frame's start
+        and end; ``radius`` [m]."""
+        seg = np.concatenate([np.asarray(start)[:2], np.asarray(end)[:2],
+                              [np.asarray(start)[2], np.asarray(end)[2]]])
+        self.tool.assign(seg.astype(np.float32))
+        self.radius = float(radius)
+
+
+class Solver:
+    """Symplectic Euler with Müller 2004 MLS forces, gravity, mass-proportional damping
+    [1/s], the fixed phyxels and tool contact.
+
+    Args:
+        model: the body.
+        gravity: [m/s^2] (3,).
+        damping: [1/s].
+    """
+
+    def __init__(self, model: Model, gravity, damping: float):
+        self.model = model
+        self.gravity = wp.vec3(*np.asarray(gravity, float))
+        self.damping = float(damping)
+        d = model.device
+        self.own_force = wp.zeros(max(model.count, 1), dtype=wp.vec3, device=d)
+        self.pair_force = wp.zeros(max(model.edge_count, 1), dtype=wp.vec3, device=d)
+        #: [inverted phyxels, clamped speeds, contacts, -] summed since ``reset_counters``
+        self.counters = wp.zeros(4, dtype=wp.int32, device=d)
+        #: tissue-on-tool impulse since ``reset_counters``: (force [N s], torque [N m s])
+        self.wrench = wp.zeros(2, dtype=wp.vec3, device=d)
+        self._stable_dt: float | None = None
+
+    @property
+    def stable_dt(self) -> float:
+        """Largest substep [s] the stability rule allows: SAFETY * 2 / omega_max."""
+        if self._stable_dt is None:
+            omega = self.max_frequency()
+            self._stable_dt = SAFETY * 2.0 / omega if omega > 0 else math.inf
+        return self._stable_dt
+
+    def max_frequency(self, iterations: int = 50, seed: int = 0) -> float:
+        """Highest angular frequency omega_max [rad/s] of the body linearised at rest, by
+        power iteration on M^-1 K (K applied as the force of a tiny displacement)."""
+        m = self.model
+        if m.count == 0:
+            return 0.0
+        free = m.fixed.numpy() == 0
+        rest = m.rest.numpy().astype(np.float64)
+        vec = np.random.default_rng(seed).normal(size=(m.count, 3)) * free[:, None]
+        probe_in, probe_out = m.state(), m.state()
+        still = Control(m.device)
+        keep = self.gravity, self.damping
+        self.gravity, self.damping = wp.vec3(0.0), 0.0
+        lam = 0.0
+        try:
+            for _ in range(iterations):
+                vec /= max(np.linalg.norm(vec), 1e-300)
+                # float32 positions: a displacement of 1e-3 spacing is resolved and still linear
+                eps = 1e-3 * m.spacing / max(np.abs(vec).max(), 1e-300)
+                probe_in.x.assign((rest + eps * vec).astype(np.float32))
+                probe_in.v.zero_()
+                self.step(probe_in, probe_out, still, 1e-6)  # v_out = 1e-6 s * force / mass
+                acc = probe_out.v.numpy().astype(np.float64) * (1e6 * free[:, None])
+                lam = float(-(acc * vec).sum() / eps)
+                vec = -acc
+        finally:
+            self.gravity, self.damping = keep
+            self.reset_counters()
+        return math.sqrt(max(lam, 0.0))
+
+    def reset_counters(self) -> None:
+        self.counters.zero_()
+        self.wrench.zero_()
+
+    def step(self, state_in: State, state_out: State, control: Control, dt: float,
+             alpha: float = 1.0) -> None:
+        """One substep of ``dt`` [s] from ``state_in`` to ``state_out``; the tool capsule is
+        blended at ``alpha`` between its frame start and end."""
+        m = self.model
+        if m.count == 0:
+            return
+        d = m.device
+        yld, creep, cap = m.plastic_numbers
+        wp.launch(compute_phyxel_forces, dim=m.count,
+                  inputs=[m.rest, state_in.x, m.offsets, m.neighbours, m.d, m.d_sum, m.c,
+                          m.volume, m.lam_stvk, m.mu, m.kv, m.ks, yld, creep, cap, dt,
+                          state_in.plastic],
+                  outputs=[state_out.plastic, self.own_force, self.pair_force, self.counters],
+                  device=d)
+        wp.launch(integrate_phyxels, dim=m.count,
+                  inputs=[state_in.x, state_in.v, m.mass, m.fixed, self.own_force,
+                          self.pair_force, m.rev_offsets, m.rev_edge, self.gravity,
+                          self.damping, dt, SPEED_LIMIT_SPACINGS * m.spacing / dt,
+                          control.tool, control.radius, alpha],
+                  outputs=[state_out.x, state_out.v, self.wrench, self.counters], device=d)
+
+    def gradients(self, state: State, out: wp.array | None = None) -> wp.array:
+        """Displacement gradients D_i [-] (N,) mat33 of ``state``."""
+        m = self.model
+        out = wp.zeros(m.count, dtype=wp.mat33, device=m.device) if out is None else out
+        if m.count:
+            wp.launch(compute_displacement_gradients, dim=m.count,
+                      inputs=[m.rest, state.x, m.offsets, m.neighbours, m.d], outputs=[out],
+                      device=m.device)
+        return out
+
+    def energy(self, state: State) -> dict[str, float]:
+        """Kinetic, elastic (strain) and gravitational potential energy [J] of ``state``
+        (potential relative to the rest positions)."""
+        m = self.model
+        e = wp.zeros(m.count, dtype=float, device=m.device)
+        if m.count:
+            wp.launch(compute_strain_energy, dim=m.count,
+                      inputs=[m.rest, state.x, m.offsets, m.neighbours, m.d, m.c, m.volume,
+                              m.lam_stvk, m.mu, m.kv, m.ks],
+                      outputs=[e], device=m.device)
+        mass = m.mass.numpy().astype(np.float64)
+        v = state.v.numpy().astype(np.float64)
+        u = state.x.numpy().astype(np.float64) - m.rest.numpy()
+        g = np.array(self.gravity, np.float64)
+        return {"kinetic": float(0.5 * (mass * (v * v).sum(axis=1)).sum()),
+                "elastic": float(e.numpy().astype(np.float64).sum()),
+                "potential": float(-(mass * (u @ g)).sum())}
+
+
+@dataclass
+class SubstepStats:
+    """One frame of substeps: how many, of ``dt`` [s] each; ``time_scale`` simulated time /
+    frame time (< 1 when the frame hit ``max_substeps``); ``inverted`` phyxel-substeps with
+    det F <= 0; ``clamped`` phyxel-substeps whose speed was limited; ``contacts`` phyxel-
+    substeps pushed by the tool; ``force`` [N] and ``torque`` [N m] the tissue exerts on the
+    tool, averaged over the frame (world frame, torque about the tool origin)."""
+
+    substeps: int = 0
+    dt: float = 0.0
+    time_scale: float = 1.0
+    inverted: int = 0
+    clamped: int = 0
+    contacts: int = 0
+    force: np.ndarray = None
+    torque: np.ndarray = None
+
+
+class Substepper:
+    """Runs frames of substeps on one pair of states; ``state`` is the current one.
+
+    On CUDA the frame's launches are captured once per substep count as a CUDA graph and
+    replayed; on CPU they are launched one by one. Either way the tool capsule is read from
+    ``control.tool`` on the device, so a frame copies only the pose in.
+    """
+
+    def __init__(self, solver: Solver, max_substeps: int = MAX_SUBSTEPS):
+        self.solver = solver
+        self.max_substeps = int(max_substeps)
+        self.state = solver.model.state()
+        self._spare = solver.model.state()
+        # None until a first frame has run uncaptured (kernels must be loaded before capture)
+        self._graphs: dict[tuple[int, float, float], object] | None = None
+
+    def reset(self) -> None:
+        """Back to rest, zero velocity and plastic strain."""
+        self.state.assign(self.solver.model.state())
+
+    def frame(self, control: Control, frame_dt: float) -> SubstepStats:
+        """Advances one frame of ``frame_dt`` [s] and returns what happened."""
+        solver = self.solver
+        stable = solver.stable_dt
+        n = max(1, math.ceil(frame_dt / stable - 1e-9))
+        dt = frame_dt / n
+        if n > self.max_substeps:
+            n, dt = self.max_substeps, stable
+        device = wp.get_device(solver.model.device)
+        if device.is_cuda and self._graphs is not None:
+            key = (n, dt, control.radius)
+            graph = self._graphs.get(key)
+            if graph is None:
+                with wp.ScopedCapture(device=device) as capture:
+                    self._launch(control, n, dt)
+                graph = self._graphs[key] = capture.graph
+            wp.capture_launch(graph)
+        else:
+            self._launch(control, n, dt)
+            self._graphs = {}
+        counters = solver.counters.numpy()
+        impulse = solver.wrench.numpy().astype(np.float64)
+        sim_time = n * dt
+        return SubstepStats(n, dt, sim_time / frame_dt, int(counters[0]), int(counters[1]),
+                            int(counters[2]), impulse[0] / sim_time, impulse[1] / sim_time)
+
+    def settle(self, control: Control, frame_dt: float, speed_tolerance: float,
+               max_time: float) -> float:
+        """Runs frames until no phyxel moves faster than ``speed_tolerance`` [m/s] (dynamic
+        relaxation to the static state; use a damping near critical) or ``max_time`` [s] of
+        simulated time passed. Returns the simulated time [s]."""
+        elapsed = 0.0
+        while elapsed < max_time:
+            stats = self.frame(control, frame_dt)
+            elapsed += stats.substeps * stats.dt
+            if np.abs(self.state.v.numpy()).max() < speed_tolerance:
+                break
+        return elapsed
+
+    def _launch(self, control: Control, n: int, dt: float) -> None:
+        solver = self.solver
+        solver.reset_counters()
+        a, b = self.state, self._spare
+        for k in range(n):
+            solver.step(a, b, control, dt, (k + 1) / n)
+            a, b = b, a
+        if a is not self.state:  # an odd count ends in the spare: copy back, same arrays
+            self.state.assign(a)

@@ -1,0 +1,159 @@
+"""Plain-numpy oracles of the meshless kernels (``surgical_cut/meshless/kernels.py``), in
+float64, for tests and benches only. Same conventions as the kernels' module docstring."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["support_radii", "neighbour_rows", "kernel_weight", "mls_vectors",
+           "stabilisation_weights", "displacement_gradients", "stress_volume", "strain_energy",
+           "elastic_forces", "integrate", "node_displacements"]
+
+
+def support_radii(points: np.ndarray, queries: np.ndarray, k_min: int, r_max: float,
+                  scale: float, self_query: bool) -> np.ndarray:
+    """``scale`` x the distance of each query's ``k_min``-th nearest point (capped at r_max)."""
+    dist = np.linalg.norm(queries[:, None, :] - points[None, :, :], axis=2)
+    if self_query:
+        np.fill_diagonal(dist, np.inf)
+    kth = np.sort(dist, axis=1)[:, k_min - 1] if dist.shape[1] >= k_min else np.full(
+        len(queries), np.inf)
+    return scale * np.minimum(kth, r_max)
+
+
+def neighbour_rows(points: np.ndarray, queries: np.ndarray, radii: np.ndarray,
+                   self_query: bool) -> list[np.ndarray]:
+    """Sorted indices of the points strictly within each query's radius."""
+    dist = np.linalg.norm(queries[:, None, :] - points[None, :, :], axis=2)
+    if self_query:
+        np.fill_diagonal(dist, np.inf)
+    return [np.flatnonzero(row < r) for row, r in zip(dist, radii)]
+
+
+def kernel_weight(r: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """(1 - r^2/h^2)^3 on [0, h), else 0."""
+    q = np.clip(1.0 - (r / h) ** 2, 0.0, None)
+    return np.where(r < h, q ** 3, 0.0)
+
+
+def _quadratic_basis(xij: np.ndarray, h: float) -> np.ndarray:
+    p = xij / h
+    return np.column_stack([p, p ** 2, p[:, 0] * p[:, 1], p[:, 1] * p[:, 2], p[:, 2] * p[:, 0]])
+
+
+def mls_vectors(rest: np.ndarray, radii: np.ndarray, rows: list[np.ndarray],
+                pair_weights: list[np.ndarray] | None = None,
+                rank_tolerance: float = 1e-3) -> tuple[list[np.ndarray], np.ndarray]:
+    """Gradient weights d_ij (K_i, 3) per row, and each phyxel's basis (N,): 0 quadratic fit,
+    1 linear fit (eq. 4), 2 linear with A_i's pseudo-inverse."""
+    out, basis = [], np.zeros(len(rest), int)
+    for i, row in enumerate(rows):
+        xij = rest[row] - rest[i]
+        w = kernel_weight(np.linalg.norm(xij, axis=1), radii[i])
+        if pair_weights is not None:
+            w = w * pair_weights[i]
+        q = _quadratic_basis(xij, radii[i])
+        m = (w[:, None, None] * q[:, :, None] * q[:, None, :]).sum(axis=0)
+        top = m.diagonal().max() if len(row) else 0.0
+        lam_m = np.linalg.eigvalsh(m) if len(row) else np.zeros(1)
+        if top > 0 and lam_m.min() > rank_tolerance ** 2 * top:
+            coef = np.linalg.solve(m, (q * w[:, None]).T)  # (9, K)
+            out.append(coef[:3].T / radii[i])
+            continue
+        a = (w[:, None, None] * xij[:, :, None] * xij[:, None, :]).sum(axis=0)
+        lam, vec = np.linalg.eigh(a)
+        keep = lam > rank_tolerance * max(lam.max(), 0.0) if len(row) else np.zeros(3, bool)
+        basis[i] = 1 if keep.all() else 2
+        inv = (vec[:, keep] / lam[keep]) @ vec[:, keep].T
+        out.append((xij @ inv.T) * w[:, None])
+    return out, basis
+
+
+def stabilisation_weights(rest, radii, rows, pair_weights=None) -> list[np.ndarray]:
+    """c_ij = w_ij / tr(A_i) per row."""
+    out = []
+    for i, row in enumerate(rows):
+        xij = rest[row] - rest[i]
+        w = kernel_weight(np.linalg.norm(xij, axis=1), radii[i])
+        if pair_weights is not None:
+            w = w * pair_weights[i]
+        tr = (w * (xij ** 2).sum(axis=1)).sum()
+        out.append(w / tr if tr > 0 else np.zeros_like(w))
+    return out
+
+
+def displacement_gradients(rest, x, rows, d) -> np.ndarray:
+    """D_i = sum_j (u_j - u_i) d_ij^T, (N, 3, 3)."""
+    u = x - rest
+    return np.array([(u[row] - u[i]).T @ d[i] if len(row) else np.zeros((3, 3))
+                     for i, row in enumerate(rows)])
+
+
+def _first_piola(f: np.ndarray, lam_stvk: float, mu: float, kv: float) -> np.ndarray:
+    e = 0.5 * (f.transpose(0, 2, 1) @ f - np.eye(3))
+    s = lam_stvk * np.trace(e, axis1=1, axis2=2)[:, None, None] * np.eye(3) + 2 * mu * e
+    j = np.linalg.det(f)
+    c = np.stack([np.cross(f[:, :, 1], f[:, :, 2]), np.cross(f[:, :, 2], f[:, :, 0]),
+                  np.cross(f[:, :, 0], f[:, :, 1])], axis=2)
+    return f @ s + (kv * (j - 1.0))[:, None, None] * c
+
+
+def stress_volume(grad: np.ndarray, volume: np.ndarray, lam_stvk: float, mu: float,
+                  kv: float) -> np.ndarray:
+    """vol_i P(I + D_i) [N m], (N, 3, 3) (elastic material)."""
+    return volume[:, None, None] * _first_piola(np.eye(3) + grad, lam_stvk, mu, kv)
+
+
+def _misses(rest, x, rows, grad):
+    u = x - rest
+    return [u[row] - u[i] - (rest[row] - rest[i]) @ grad[i].T for i, row in enumerate(rows)]
+
+
+def strain_energy(rest, x, rows, d, c, volume, lam_stvk: float, mu: float, kv: float,
+                  ks: float) -> float:
+    """sum_i vol_i (psi(F_i) + ks/2 sum_j c_ij |e_ij|^2) [J]."""
+    grad = displacement_gradients(rest, x, rows, d)
+    f = np.eye(3) + grad
+    e = 0.5 * (f.transpose(0, 2, 1) @ f - np.eye(3))
+    tr = np.trace(e, axis1=1, axis2=2)
+    j = np.linalg.det(f) - 1.0
+    stab = np.array([(ci * (mi ** 2).sum(axis=1)).sum()
+                     for ci, mi in zip(c, _misses(rest, x, rows, grad))])
+    return float((volume * (0.5 * lam_stvk * tr ** 2 + mu * (e * e).sum(axis=(1, 2))
+                            + 0.5 * kv * j ** 2 + 0.5 * ks * stab)).sum())
+
+
+def elastic_forces(rest, x, rows, d, c, volume, lam_stvk: float, mu: float, kv: float,
+                   ks: float) -> np.ndarray:
+    """-dE/dx of ``strain_energy`` [N], (N, 3)."""
+    grad = displacement_gradients(rest, x, rows, d)
+    sv = stress_volume(grad, volume, lam_stvk, mu, kv)
+    f = np.zeros((len(rows), 3))
+    for i, (row, miss) in enumerate(zip(rows, _misses(rest, x, rows, grad))):
+        if not len(row):
+            continue
+        stab = ks * volume[i] * c[i][:, None] * miss
+        q = sv[i] - stab.T @ (rest[row] - rest[i])
+        f[i] += q @ d[i].sum(axis=0) + stab.sum(axis=0)
+        np.add.at(f, row, -(d[i] @ q.T) - stab)
+    return f
+
+
+def integrate(x, v, mass, fixed, force, gravity, damping, dt):
+    """One symplectic-Euler substep without contact: returns (x', v')."""
+    v2 = (v + dt * (force / mass[:, None] + gravity)) / (1.0 + damping * dt)
+    x2 = x + dt * v2
+    x2[fixed], v2[fixed] = x[fixed], 0.0
+    return x2, v2
+
+
+def node_displacements(node_rest, rest, x, grad, rows, weights):
+    """Eq. 5 per node: (P, 3) displacements and (P, 3, 3) mean gradients."""
+    u = x - rest
+    out_u, out_g = np.zeros((len(node_rest), 3)), np.zeros((len(node_rest), 3, 3))
+    for n, (row, w) in enumerate(zip(rows, weights)):
+        if w.sum() > 0:
+            pred = u[row] + np.einsum("kab,kb->ka", grad[row], node_rest[n] - rest[row])
+            out_u[n] = (w[:, None] * pred).sum(axis=0) / w.sum()
+            out_g[n] = (w[:, None, None] * grad[row]).sum(axis=0) / w.sum()
+    return out_u, out_g

@@ -1,0 +1,231 @@
+"""Meshless kernels against their numpy oracles (reference/meshless.py), and the MLS patch
+test: linear and quadratic fields, rigid rotations."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from surgical_cut import load_scene
+from surgical_cut.meshless import Control, Model, NodeCoupling, Solver, sample_phyxels
+from surgical_cut.meshless.coupling import NODE_POINTS
+from surgical_cut.meshless.model import (SUPPORT_MAX_SPACINGS, SUPPORT_POINTS, SUPPORT_SCALE,
+                                         find_neighbourhoods)
+from surgical_cut.reference import meshless as ref
+
+SPACING = 0.004
+
+
+def block_scene(size=(0.02, 0.016, 0.012), spacing=SPACING, **material):
+    mat = {"youngs_modulus": 1.0e4, "poisson_ratio": 0.45, "density": 1000.0, "damping": 0.0}
+    mat.update(material)
+    return load_scene({
+        "tissue": {"shape": {"type": "box", "size": list(size)}},
+        "material": mat,
+        "resolution": {"phyxel_spacing": spacing, "grid_cell": spacing},
+        "gravity": [0.0, 0.0, 0.0],
+        "tool": {"blade": {"start": [0, 0, 0], "end": [0, 0, 0.01]}, "shaft_radius": 0.001},
+    })
+
+
+@pytest.fixture(scope="module")
+def cloud():
+    """A jittered block: a model with irregular neighbourhoods, and its CSR rows on the host."""
+    scene = block_scene()
+    model = Model(sample_phyxels(scene, jitter=0.4, seed=3), scene.material, SPACING)
+    rest = model.rest.numpy().astype(np.float64)
+    off, nb = model.offsets.numpy(), model.neighbours.numpy()
+    rows = [nb[off[i]:off[i + 1]] for i in range(model.count)]
+    return model, rest, rows
+
+
+def host_rows(values, model):
+    off = model.offsets.numpy()
+    return [values[off[i]:off[i + 1]] for i in range(model.count)]
+
+
+def test_support_radii_and_neighbours_match_brute_force(cloud):
+    model, rest, rows = cloud
+    r_max = SUPPORT_MAX_SPACINGS * SPACING / SUPPORT_SCALE
+    radii = ref.support_radii(rest, rest, SUPPORT_POINTS, r_max, SUPPORT_SCALE, True)
+    np.testing.assert_allclose(model.radii.numpy(), radii, rtol=1e-4)
+    expected = ref.neighbour_rows(rest, rest, model.radii.numpy().astype(np.float64), True)
+    assert [sorted(r.tolist()) for r in rows] == [r.tolist() for r in expected]
+
+
+def test_every_phyxel_has_enough_spread_neighbours(cloud):
+    model, _, _ = cloud
+    assert model.neighbour_counts.min() >= SUPPORT_POINTS - 1
+    assert model.regularised == 0 and model.few_neighbours == 0
+
+
+def test_gradient_weights_match_the_least_squares_oracle(cloud):
+    model, rest, rows = cloud
+    rng = np.random.default_rng(0)
+    weights = rng.uniform(0.2, 1.0, model.edge_count)  # as after occlusion
+    model.pair_weights.assign(weights.astype(np.float32))
+    model.update_mls()
+    try:
+        d_ref, basis = ref.mls_vectors(rest, model.radii.numpy().astype(np.float64), rows,
+                                       host_rows(weights, model))
+        c_ref = ref.stabilisation_weights(rest, model.radii.numpy().astype(np.float64), rows,
+                                          host_rows(weights, model))
+        for got, want in zip(host_rows(model.d.numpy(), model), d_ref):
+            np.testing.assert_allclose(got, want, rtol=2e-3, atol=2e-3 * np.abs(want).max())
+        for got, want in zip(host_rows(model.c.numpy(), model), c_ref):
+            np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5 * want.max())
+        assert model.linear_fallback == int((basis == 1).sum())
+    finally:
+        model.pair_weights.fill_(1.0)
+        model.update_mls()
+
+
+def test_quadratic_fields_have_exact_gradients(cloud):
+    # u = G x + x^T H x per component: grad u = G + (H + H^T) x, exact for the quadratic fit
+    model, rest, rows = cloud
+    rng = np.random.default_rng(1)
+    g = rng.normal(size=(3, 3)) * 0.01
+    h = rng.normal(size=(3, 3, 3)) * 0.5
+    u = rest @ g.T + np.einsum("aij,ni,nj->na", h, rest, rest)
+    solver = Solver(model, [0, 0, 0], 0.0)
+    state = model.state()
+    state.x.assign((rest + u).astype(np.float32))
+    grad = solver.gradients(state).numpy()
+    want = g[None] + np.einsum("aij,nj->nai", h + h.transpose(0, 2, 1), rest)
+    # float32 positions: u is resolved to ~1e-9 m over neighbour offsets of ~4e-3 m
+    np.testing.assert_allclose(grad, want, atol=5e-5)
+
+
+def test_patch_linear_field_gives_constant_strain_and_no_interior_force():
+    scene = block_scene()
+    model = Model(sample_phyxels(scene, jitter=0.3, seed=5), scene.material, SPACING)
+    rest = model.rest.numpy().astype(np.float64)
+    g = np.array([[0.01, 0.002, -0.003], [0.0, -0.004, 0.001], [0.002, 0.0, 0.006]])
+    state = model.state()
+    state.x.assign((rest + rest @ g.T + [1e-4, 0, 0]).astype(np.float32))
+    solver = Solver(model, [0, 0, 0], 0.0)
+    grad = solver.gradients(state).numpy()
+    np.testing.assert_allclose(grad, np.broadcast_to(g, grad.shape), atol=2e-5)
+    f = np.eye(3) + g
+    strain = 0.5 * (f.T @ f - np.eye(3))  # eq. 1, Green-Saint-Venant
+    e = 0.5 * (np.eye(3) + grad).transpose(0, 2, 1) @ (np.eye(3) + grad) - 0.5 * np.eye(3)
+    np.testing.assert_allclose(e, np.broadcast_to(strain, e.shape), atol=2e-5)
+
+
+def test_rigid_rotation_has_no_strain_energy_and_no_force(cloud):
+    model, rest, _ = cloud
+    angle = 0.7
+    rot = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0],
+                    [0, 0, 1.0]])
+    axis = np.array([1.0, 2.0, 2.0]) / 3.0  # and a second rotation about a skew axis
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    rot = rot @ (np.eye(3) + np.sin(1.1) * k + (1 - np.cos(1.1)) * k @ k)
+    solver = Solver(model, [0, 0, 0], 0.0)
+    state, out = model.state(), model.state()
+    state.x.assign((rest @ rot.T + [0.01, -0.02, 0.003]).astype(np.float32))
+    energy = solver.energy(state)
+    scale = model.mu * float(model.volume.numpy().sum()) * 1e-2 ** 2  # 1 % strain
+    assert energy["elastic"] < 1e-6 * scale
+    solver.step(state, out, Control("cpu"), 1e-6)
+    accel = out.v.numpy() / 1e-6
+    # float32 positions of a rotated body are off by ~1e-9 m; through the gradient weights
+    # that is a strain below 1e-4, so the force stays below what such a strain would make
+    assert np.abs(accel).max() < model.mu * 1e-4 / (model.density * SPACING)
+
+
+def test_forces_match_oracle_and_are_minus_the_energy_gradient(cloud):
+    model, rest, rows = cloud
+    radii = model.radii.numpy().astype(np.float64)
+    d_ref, _ = ref.mls_vectors(rest, radii, rows)
+    c_ref = ref.stabilisation_weights(rest, radii, rows)
+    args = (model.volume.numpy().astype(np.float64), model.lam_stvk, model.mu, model.kv,
+            model.ks)
+    rng = np.random.default_rng(2)
+    x = rest + rng.normal(size=rest.shape) * 3e-4  # about 10 % strain, well nonlinear
+    force = ref.elastic_forces(rest, x, rows, d_ref, c_ref, *args)
+    # oracle: central differences of the oracle energy along a random direction
+    delta = rng.normal(size=rest.shape)
+    eps = 1e-7
+    slope = (ref.strain_energy(rest, x + eps * delta, rows, d_ref, c_ref, *args)
+             - ref.strain_energy(rest, x - eps * delta, rows, d_ref, c_ref, *args)) / (2 * eps)
+    assert -(force * delta).sum() == pytest.approx(slope, rel=1e-5)
+    # momentum: internal forces sum to zero, and so do their torques (rotation invariance)
+    np.testing.assert_allclose(force.sum(axis=0), 0.0, atol=1e-9 * np.abs(force).max())
+    np.testing.assert_allclose(np.cross(x, force).sum(axis=0), 0.0,
+                               atol=1e-9 * np.abs(force).max())
+    # kernel: one substep from rest velocity, no gravity or damping -> v = dt f / m
+    solver = Solver(model, [0, 0, 0], 0.0)
+    state, out = model.state(), model.state()
+    state.x.assign(x.astype(np.float32))
+    dt = 1e-6
+    solver.step(state, out, Control("cpu"), dt)
+    got = out.v.numpy().astype(np.float64) * model.mass.numpy()[:, None] / dt
+    np.testing.assert_allclose(got, force, atol=2e-3 * np.abs(force).max())
+    energy = solver.energy(state)["elastic"]
+    assert energy == pytest.approx(ref.strain_energy(rest, x, rows, d_ref, c_ref, *args),
+                                   rel=2e-3)
+
+
+def test_integration_matches_oracle_substep():
+    scene = block_scene(damping=3.0)
+    samples = sample_phyxels(scene)
+    fixed = samples.fixed.copy()
+    fixed[:5] = True
+    samples = type(samples)(samples.positions, samples.volume, samples.mass, fixed)
+    model = Model(samples, scene.material, SPACING)
+    gravity = np.array([0.0, -2.0, -9.81])
+    solver = Solver(model, gravity, 3.0)
+    rng = np.random.default_rng(4)
+    state, out = model.state(), model.state()
+    rest = model.rest.numpy().astype(np.float64)
+    x = rest + rng.normal(size=rest.shape) * 1e-4
+    v = rng.normal(size=rest.shape) * 1e-2
+    state.x.assign(x.astype(np.float32))
+    state.v.assign(v.astype(np.float32))
+    dt = 1e-4
+    solver.step(state, out, Control("cpu"), dt)
+    off, nb = model.offsets.numpy(), model.neighbours.numpy()
+    rows = [nb[off[i]:off[i + 1]] for i in range(model.count)]
+    d = host_rows(model.d.numpy().astype(np.float64), model)
+    c = host_rows(model.c.numpy().astype(np.float64), model)
+    force = ref.elastic_forces(rest, x, rows, d, c, model.volume.numpy().astype(np.float64),
+                               model.lam_stvk, model.mu, model.kv, model.ks)
+    x2, v2 = ref.integrate(x, v, model.mass.numpy().astype(np.float64), fixed, force, gravity,
+                           3.0, dt)
+    np.testing.assert_allclose(out.v.numpy(), v2, atol=1e-5)
+    np.testing.assert_allclose(out.x.numpy(), x2, atol=1e-8)
+
+
+def test_node_displacements_match_oracle_and_reproduce_affine_fields(cloud):
+    model, rest, rows = cloud
+    rng = np.random.default_rng(6)
+    lo, hi = rest.min(axis=0) - SPACING, rest.max(axis=0) + SPACING  # also just outside
+    nodes = rng.uniform(lo, hi, (60, 3))
+    coupling = NodeCoupling(model, nodes)
+    r_max = SUPPORT_MAX_SPACINGS * SPACING / SUPPORT_SCALE
+    radii = ref.support_radii(rest, nodes, NODE_POINTS, r_max, SUPPORT_SCALE, False)
+    node_rows = ref.neighbour_rows(rest, nodes, radii, False)
+    got_rows = host_rows(coupling.phyxels.numpy(), coupling)
+    assert [sorted(r.tolist()) for r in got_rows] == [r.tolist() for r in node_rows]
+    solver = Solver(model, [0, 0, 0], 0.0)
+    state = model.state()
+    x = rest + rng.normal(size=rest.shape) * 2e-4
+    state.x.assign(x.astype(np.float32))
+    u, g = coupling.displacements(solver, state)
+    grads = solver.gradients(state).numpy().astype(np.float64)
+    weights = host_rows(coupling.weights.numpy().astype(np.float64), coupling)
+    want_u, want_g = ref.node_displacements(nodes, rest, x, grads, got_rows, weights)
+    np.testing.assert_allclose(u.numpy(), want_u, atol=1e-7)
+    np.testing.assert_allclose(g.numpy(), want_g, atol=1e-4)
+    # an affine field moves every node exactly with it (eq. 5 with exact gradients)
+    a = np.array([[0.02, -0.01, 0.0], [0.01, 0.0, 0.03], [0.0, 0.02, -0.01]])
+    state.x.assign((rest + rest @ a.T + 1e-4).astype(np.float32))
+    u, g = coupling.displacements(solver, state)
+    np.testing.assert_allclose(u.numpy(), nodes @ a.T + 1e-4, atol=2e-7)
+    np.testing.assert_allclose(g.numpy(), np.broadcast_to(a, (len(nodes), 3, 3)), atol=2e-5)
+
+
+def test_neighbourhoods_of_no_queries_are_empty(cloud):
+    model, _, _ = cloud
+    empty = wp.zeros(0, dtype=wp.vec3, device="cpu")
+    hood = find_neighbourhoods(model.grid, model.rest, empty, 4, 0.01, 1.5, False, "cpu")
+    assert hood.offsets.numpy().tolist() == [0] and len(hood.counts) == 0
