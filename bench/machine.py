@@ -26,3 +26,13 @@ def describe() -> str:
     except ImportError:
         pass
     return text
+
+
+def write_doc(name: str, lines: list[str]) -> None:
+    """Writes ``docs/<name>`` from a bench's lines and says so."""
+    from pathlib import Path
+
+    docs = Path(__file__).resolve().parent.parent / "docs"
+    docs.mkdir(exist_ok=True)
+    (docs / name).write_text("\n".join(lines) + "\n")
+    print(f"wrote {docs / name}")

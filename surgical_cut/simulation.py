@@ -27,7 +27,8 @@ from typing import Sequence
 import numpy as np
 
 from .cutting.sweep import blade_sweep, quat_to_matrix
-from .meshless import Control, Model, NodeCoupling, Solver, Substepper, SubstepStats, sample_phyxels
+from .meshless import (Control, Model, NodeCoupling, Solver, Substepper, SubstepStats,
+                       sample_phyxels)
 from .scene import MeshShape, Scene
 from .shapes import shape_surface
 from .splitting_cubes.body import CutStats, SplittingCubes

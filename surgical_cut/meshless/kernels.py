@@ -80,6 +80,20 @@ def compute_closest_on_segment(p: wp.vec3, a: wp.vec3, b: wp.vec3):
     return a + t * ab
 
 
+@wp.func
+def compute_points_within(grid: wp.uint64, points: wp.array(dtype=wp.vec3), p: wp.vec3,
+                          r: float, q: int, self_query: int):
+    """How many points lie strictly within ``r`` [m] of ``p`` (point ``q`` not counted when
+    ``self_query``)."""
+    count = int(0)
+    query = wp.hash_grid_query(grid, p, r)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if (self_query == 0 or j != q) and wp.length(points[j] - p) < r:
+            count += 1
+    return count
+
+
 @wp.kernel
 def compute_support_radii(grid: wp.uint64, points: wp.array(dtype=wp.vec3),
                           queries: wp.array(dtype=wp.vec3), k_min: int, r_max: float,
@@ -87,18 +101,11 @@ def compute_support_radii(grid: wp.uint64, points: wp.array(dtype=wp.vec3),
     """radii[q] = scale * (distance at which ``k_min`` points lie within), by bisection;
     at most ``scale * r_max`` [m] where there are fewer points than that (thin or sparse)."""
     q = wp.tid()
-    p = queries[q]
     lo = float(0.0)
     hi = r_max
     for _it in range(16):
         mid = 0.5 * (lo + hi)
-        count = int(0)
-        query = wp.hash_grid_query(grid, p, mid)
-        j = int(0)
-        while wp.hash_grid_query_next(query, j):
-            if (self_query == 0 or j != q) and wp.length(points[j] - p) < mid:
-                count += 1
-        if count >= k_min:
+        if compute_points_within(grid, points, queries[q], mid, q, self_query) >= k_min:
             hi = mid
         else:
             lo = mid
@@ -111,15 +118,7 @@ def count_neighbours(grid: wp.uint64, points: wp.array(dtype=wp.vec3),
                      self_query: int, counts: wp.array(dtype=wp.int32)):
     """counts[q] = points strictly within radii[q] of queries[q] (q itself excluded)."""
     q = wp.tid()
-    p = queries[q]
-    h = radii[q]
-    count = int(0)
-    query = wp.hash_grid_query(grid, p, h)
-    j = int(0)
-    while wp.hash_grid_query_next(query, j):
-        if (self_query == 0 or j != q) and wp.length(points[j] - p) < h:
-            count += 1
-    counts[q] = count
+    counts[q] = compute_points_within(grid, points, queries[q], radii[q], q, self_query)
 
 
 @wp.kernel

@@ -193,13 +193,16 @@ class Substepper:
     """Runs frames of substeps on one pair of states; ``state`` is the current one.
 
     On CUDA the frame's launches are captured once per substep count as a CUDA graph and
-    replayed; on CPU they are launched one by one. Either way the tool capsule is read from
-    ``control.tool`` on the device, so a frame copies only the pose in.
+    replayed (unless ``use_graphs`` is off); on CPU they are launched one by one. Either way
+    the tool capsule is read from ``control.tool`` on the device, so a frame copies only the
+    pose in.
     """
 
-    def __init__(self, solver: Solver, max_substeps: int = MAX_SUBSTEPS):
+    def __init__(self, solver: Solver, max_substeps: int = MAX_SUBSTEPS,
+                 use_graphs: bool = True):
         self.solver = solver
         self.max_substeps = int(max_substeps)
+        self.use_graphs = use_graphs
         self.state = solver.model.state()
         self._spare = solver.model.state()
         # None until a first frame has run uncaptured (kernels must be loaded before capture)
@@ -218,7 +221,7 @@ class Substepper:
         if n > self.max_substeps:
             n, dt = self.max_substeps, stable
         device = wp.get_device(solver.model.device)
-        if device.is_cuda and self._graphs is not None:
+        if device.is_cuda and self.use_graphs and self._graphs is not None:
             key = (n, dt, control.radius)
             graph = self._graphs.get(key)
             if graph is None:

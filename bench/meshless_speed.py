@@ -1,0 +1,145 @@
+"""Speed of the meshless substep against phyxel count, beside its memory-bandwidth floor.
+
+A block of 3 x 2 x 1 proportions (the default scene's), clamped at its x ends, under
+gravity, is sampled at the spacing that gives the target count. One frame of SUBSTEPS
+substeps is timed (a CUDA graph on GPUs, launches on the CPU); the figure is the median
+over repeated frames divided by SUBSTEPS. The floor is the bytes one substep must move (every
+array the two kernels read or write once, per phyxel and per neighbour edge) divided by the
+device's copy bandwidth measured in the same run (``wp.copy`` of a 256 MiB array: read plus
+write). Ratio = time / floor.
+
+    .venv/bin/python -m bench.meshless_speed [--device cuda:0]
+    # writes docs/meshless_speed-<device>.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import warp as wp
+
+from bench.machine import describe, write_doc
+from surgical_cut.meshless import Control, Model, Solver, Substepper, sample_phyxels
+from surgical_cut.scene import load_scene
+
+SIZE = np.array([0.06, 0.04, 0.02])
+SUBSTEPS = 20
+COUNTS = {"cpu": (1_000, 3_000, 10_000),
+          "cuda": (1_000, 10_000, 100_000, 300_000, 1_000_000)}
+# bytes per phyxel and per edge that one substep reads or writes once (see kernels.py):
+# forces: rest, x, offsets, d_sum, volume in; own_force out; per edge neighbours, d, c in,
+# pair_force out. Integrate: x, v, mass, fixed, own_force, rev_offsets in; x, v out; per edge
+# rev_edge, pair_force in.
+BYTES_PER_PHYXEL = (12 + 12 + 4 + 12 + 4 + 12) + (12 + 12 + 4 + 4 + 12 + 4 + 12 + 12)
+BYTES_PER_EDGE = (4 + 12 + 4 + 12) + (4 + 12)
+
+
+def block_scene(count: int):
+    spacing = float((np.prod(SIZE) / count) ** (1 / 3))
+    return load_scene({
+        "tissue": {"shape": {"type": "box", "size": SIZE.tolist()}},
+        "material": {"youngs_modulus": 1e4, "poisson_ratio": 0.45, "density": 1050.0,
+                     "damping": 2.0},
+        "resolution": {"phyxel_spacing": spacing, "grid_cell": spacing},
+        "fixed_region": {"type": "end_faces", "axis": "x", "depth": 1.01 * spacing},
+        "gravity": [0.0, 0.0, -9.81],
+        "tool": {"blade": {"start": [0, 0, 0], "end": [0, 0, 0.025]}, "shaft_radius": 0.0015},
+    }), spacing
+
+
+def copy_bandwidth(device: str) -> float:
+    """Bytes/s of a device-to-device copy (read + write counted)."""
+    n = 64 * 1024 * 1024  # 256 MiB of float32
+    a = wp.zeros(n, dtype=float, device=device)
+    b = wp.zeros(n, dtype=float, device=device)
+    wp.copy(b, a)
+    times = []
+    for _ in range(10):
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        wp.copy(b, a)
+        wp.synchronize_device(device)
+        times.append(time.perf_counter() - t0)
+    return 2 * 4 * n / statistics.median(times)
+
+
+def time_substep(count: int, device: str, repeats: int) -> dict:
+    scene, spacing = block_scene(count)
+    t0 = time.perf_counter()
+    model = Model(sample_phyxels(scene, device=device), scene.material, spacing, device)
+    solver = Solver(model, scene.gravity, scene.material.damping)
+    dt = solver.stable_dt
+    build = time.perf_counter() - t0
+    stepper = Substepper(solver)
+    control = Control(device)
+    frame_dt = SUBSTEPS * dt * (1 - 1e-6)
+    for _ in range(3):  # load the kernels, capture the graph, warm up
+        stepper.frame(control, frame_dt)
+    times = []
+    for _ in range(repeats):
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        stats = stepper.frame(control, frame_dt)
+        times.append(time.perf_counter() - t0)
+    assert stats.substeps == SUBSTEPS and np.isfinite(stepper.state.x.numpy()).all()
+    moved = model.count * BYTES_PER_PHYXEL + model.edge_count * BYTES_PER_EDGE
+    return {"count": model.count, "edges": model.edge_count, "build_s": build,
+            "substep_s": statistics.median(times) / SUBSTEPS, "bytes": moved, "dt": dt}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--repeats", type=int, default=15)
+    args = parser.parse_args()
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    kind = "cuda" if args.device.startswith("cuda") else "cpu"
+    bandwidth = copy_bandwidth(args.device)
+    rows = []
+    for count in COUNTS[kind]:
+        r = time_substep(count, args.device, args.repeats)
+        r["floor_s"] = r["bytes"] / bandwidth
+        rows.append(r)
+        print(f"{r['count']:>9} phyxels: substep {r['substep_s'] * 1e3:8.3f} ms, floor "
+              f"{r['floor_s'] * 1e3:8.4f} ms ({r['substep_s'] / r['floor_s']:.1f}x), build "
+              f"{r['build_s']:.1f} s", flush=True)
+
+    lines = [
+        f"# Meshless substep speed ({kind})",
+        "",
+        f"Machine: {describe()}; device `{args.device}`. Written by `python -m "
+        f"bench.meshless_speed{' --device ' + args.device if kind == 'cuda' else ''}`.",
+        "",
+        f"Default-scene block (3:2:1, clamped ends, gravity), {SUBSTEPS} substeps per frame "
+        f"({'one CUDA graph' if kind == 'cuda' else 'launched one by one'}); median of "
+        f"{args.repeats} frames / {SUBSTEPS}. Floor: bytes one substep must move / copy "
+        f"bandwidth measured in this run ({bandwidth / 1e9:.0f} GB/s).",
+        "",
+        "| phyxels | neighbour edges | substep ms | floor ms | ratio | stable dt us | "
+        "build s |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['count']:,} | {r['edges']:,} | {r['substep_s'] * 1e3:.4f} | "
+                     f"{r['floor_s'] * 1e3:.4f} | {r['substep_s'] / r['floor_s']:.1f} | "
+                     f"{r['dt'] * 1e6:.0f} | {r['build_s']:.1f} |")
+    if kind == "cuda":
+        near = min(rows, key=lambda r: abs(np.log(r["count"] / 1e5)))
+        ratio = near["substep_s"] / near["floor_s"]
+        verdict = "met" if ratio <= 3 else f"missed by {ratio / 3:.1f}x"
+        lines += ["", f"Goal: the substep within 3x of its floor at 100k phyxels (on an "
+                  f"H100): {ratio:.1f}x at {near['count']:,} phyxels here, **{verdict}**. The "
+                  "floor counts each array once; the force kernel's three passes over each "
+                  "neighbour row, its float math per pair and the scattered reads of "
+                  "neighbours' positions are not in it."]
+    lines += ["", "The stable substep shrinks with the spacing (dt ~ spacing / wave speed), so "
+              "a frame of a finer body needs more substeps as well as more work per substep."]
+    write_doc(f"meshless_speed-{kind}.md", lines)
+
+
+if __name__ == "__main__":
+    main()
