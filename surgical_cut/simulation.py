@@ -216,7 +216,8 @@ class Simulation:
         node_u, node_grad = self._coupling.displacements(self.solver, self.substepper.state)
         vertices = self.body.deform(node_u.numpy(), node_grad.numpy())
         if (self._reported is None or len(self._reported) != len(vertices)
-                or np.abs(vertices - self._reported).max() > SURFACE_TOLERANCE):
+                or (len(vertices) and np.abs(vertices - self._reported).max()
+                    > SURFACE_TOLERANCE)):
             self._reported = vertices.copy()
             self._surface_dirty = True
 
