@@ -46,13 +46,13 @@ class NodeCoupling:
                       outputs=[self.weights], device=d)
         self.u = wp.zeros(self.count, dtype=wp.vec3, device=d)
         self.grad = wp.zeros(self.count, dtype=wp.mat33, device=d)
+        self._phyxel_grad = wp.zeros(model.count, dtype=wp.mat33, device=d)
 
-    def displacements(self, solver: Solver, state: State,
-                      gradients: wp.array | None = None) -> tuple[wp.array, wp.array]:
+    def displacements(self, solver: Solver, state: State) -> tuple[wp.array, wp.array]:
         """Displacements [m] (P,) vec3 and gradients [-] (P,) mat33 of the points (eq. 5),
         device arrays owned by this object (overwritten by the next call)."""
         m = self.model
-        grads = solver.gradients(state) if gradients is None else gradients
+        grads = solver.gradients(state, self._phyxel_grad)
         if self.count:
             wp.launch(interpolate_node_displacements, dim=self.count,
                       inputs=[self.points, m.rest, state.x, grads, self.offsets, self.phyxels,
