@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
 from geometry_msgs.msg import Point
@@ -21,10 +20,9 @@ from shape_msgs.msg import Mesh, MeshTriangle
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
 
-from bench.machine import describe
+from bench.machine import describe, write_doc
 from msg_adapters import encode_marker_triangles, encode_mesh
 
-DOCS = Path(__file__).resolve().parent.parent / "docs" / "encoders.md"
 POINTS = (3_000, 30_000, 300_000)
 
 
@@ -98,10 +96,8 @@ def write(rows: list[dict], machine: str) -> None:
         lines.append(f"| {r['message']} | {r['points']:,} | {r['triangles']:,} | "
                      f"{r['vertices']:,} | {r['bytes']:,} | {r['rclpy_ms']:.2f} | "
                      f"{r['cdr_ms']:.3f} | {r['ratio']:.0f}x |")
-    DOCS.parent.mkdir(exist_ok=True)
-    DOCS.write_text("\n".join(lines) + "\n")
+    write_doc("encoders.md", lines)
 
 
 if __name__ == "__main__":
     write(run(), describe())
-    print(f"wrote {DOCS}")

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import copy
 import time
-from pathlib import Path
 
 import manifold3d as m3
 import numpy as np
@@ -22,11 +21,10 @@ import trimesh
 import warp as wp
 import yaml
 
-from bench.machine import describe
+from bench.machine import describe, write_doc
 from surgical_cut import Simulation, default_scene_path, load_scene
 from surgical_cut.cutting import cylinder_triangles, plane_triangles
 
-DOCS = Path(__file__).resolve().parent.parent / "docs" / "splitting_cubes_accuracy.md"
 CELLS_ACROSS = (8, 16, 32, 64)
 PLANE_POINT, PLANE_NORMAL = np.array([0.0031, 0.0, 0.0]), np.array([1.0, 0.05, 0.1])
 CYLINDER_RADIUS, SEGMENTS = 0.012, 64
@@ -163,10 +161,8 @@ def write(rows: list[dict], machine: str) -> None:
             f"{r['hausdorff_cells']:.3f} | {r['hausdorff_body']:.5f} | "
             f"{100 * r['volume_error']:.3f} % | {r['extra_volume_cells']:.3f} | "
             f"{'yes' if r['watertight'] else 'NO'} | {goal} |")
-    DOCS.parent.mkdir(exist_ok=True)
-    DOCS.write_text("\n".join(lines) + "\n")
+    write_doc("splitting_cubes_accuracy.md", lines)
 
 
 if __name__ == "__main__":
     write(run(), describe())
-    print(f"wrote {DOCS}")
