@@ -38,6 +38,7 @@ setup(
             "rtree",
             "scikit-fem",
         ],
+        "bench": ["newton", "scikit-fem"],
     },
     zip_safe=True,
     maintainer="surgical_cut maintainers",
