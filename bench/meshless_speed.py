@@ -66,10 +66,11 @@ def copy_bandwidth(device: str) -> float:
     return 2 * 4 * n / statistics.median(times)
 
 
-def time_substep(count: int, device: str, repeats: int) -> dict:
+def time_substep(count: int, device: str, repeats: int, edge_stride: int | None) -> dict:
     scene, spacing = block_scene(count)
     t0 = time.perf_counter()
-    model = Model(sample_phyxels(scene, device=device), scene.material, spacing, device)
+    model = Model(sample_phyxels(scene, device=device), scene.material, spacing, device,
+                  edge_stride)
     solver = Solver(model, scene.gravity, scene.material.damping)
     dt = solver.stable_dt
     build = time.perf_counter() - t0
@@ -87,6 +88,7 @@ def time_substep(count: int, device: str, repeats: int) -> dict:
     assert stats.substeps == SUBSTEPS and np.isfinite(stepper.state.x.numpy()).all()
     moved = model.count * BYTES_PER_PHYXEL + model.edge_count * BYTES_PER_EDGE
     return {"count": model.count, "edges": model.edge_count, "build_s": build,
+            "stride": model.edge_stride,
             "substep_s": statistics.median(times) / SUBSTEPS, "bytes": moved, "dt": dt}
 
 
@@ -94,6 +96,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--edge-stride", type=int, default=None,
+                        help="neighbour-row layout (1 = CSR; default: 32 on CUDA, 1 on CPU)")
     args = parser.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     wp.init()
@@ -101,7 +105,7 @@ def main() -> None:
     bandwidth = copy_bandwidth(args.device)
     rows = []
     for count in COUNTS[kind]:
-        r = time_substep(count, args.device, args.repeats)
+        r = time_substep(count, args.device, args.repeats, args.edge_stride)
         r["floor_s"] = r["bytes"] / bandwidth
         rows.append(r)
         print(f"{r['count']:>9} phyxels: substep {r['substep_s'] * 1e3:8.3f} ms, floor "
@@ -116,7 +120,8 @@ def main() -> None:
         "",
         f"Default-scene block (3:2:1, clamped ends, gravity), {SUBSTEPS} substeps per frame "
         f"({'one CUDA graph' if kind == 'cuda' else 'launched one by one'}); median of "
-        f"{args.repeats} frames / {SUBSTEPS}. Floor: bytes one substep must move / copy "
+        f"{args.repeats} frames / {SUBSTEPS}; neighbour rows interleaved by "
+        f"{rows[0]['stride']}. Floor: bytes one substep must move / copy "
         f"bandwidth measured in this run ({bandwidth / 1e9:.0f} GB/s).",
         "",
         "| phyxels | neighbour edges | substep ms | floor ms | ratio | stable dt us | "
@@ -138,7 +143,8 @@ def main() -> None:
                   "neighbours' positions are not in it."]
     lines += ["", "The stable substep shrinks with the spacing (dt ~ spacing / wave speed), so "
               "a frame of a finer body needs more substeps as well as more work per substep."]
-    write_doc(f"meshless_speed-{kind}.md", lines)
+    suffix = "" if args.edge_stride is None else f"-stride{args.edge_stride}"
+    write_doc(f"meshless_speed-{kind}{suffix}.md", lines)
 
 
 if __name__ == "__main__":

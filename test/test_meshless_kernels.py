@@ -33,14 +33,15 @@ def cloud():
     scene = block_scene()
     model = Model(sample_phyxels(scene, jitter=0.4, seed=3), scene.material, SPACING)
     rest = model.rest.numpy().astype(np.float64)
-    off, nb = model.offsets.numpy(), model.neighbours.numpy()
-    rows = [nb[off[i]:off[i + 1]] for i in range(model.count)]
-    return model, rest, rows
+    return model, rest, model.rows(model.neighbours.numpy())
 
 
 def host_rows(values, model):
-    off = model.offsets.numpy()
-    return [values[off[i]:off[i + 1]] for i in range(model.count)]
+    """Rows of a per-edge-slot array of the model (or of a coupling's CSR pairs)."""
+    if isinstance(model, NodeCoupling):
+        off = model.offsets.numpy()
+        return [values[off[i]:off[i + 1]] for i in range(model.count)]
+    return model.rows(values)
 
 
 def test_support_radii_and_neighbours_match_brute_force(cloud):
@@ -50,6 +51,18 @@ def test_support_radii_and_neighbours_match_brute_force(cloud):
     np.testing.assert_allclose(model.radii.numpy(), radii, rtol=1e-4)
     expected = ref.neighbour_rows(rest, rest, model.radii.numpy().astype(np.float64), True)
     assert [sorted(r.tolist()) for r in rows] == [r.tolist() for r in expected]
+    # reverse rows: each phyxel's list holds exactly the slots of the rows that name it
+    rev_base, rev_deg = model.rev_base.numpy(), model.rev_degree.numpy()
+    rev = model.rev_edge.numpy()
+    slots = np.arange(model.edge_slots)
+    owner = np.full(model.edge_slots, -1)
+    for i, r in enumerate(model.rows(slots)):
+        owner[r] = i
+    for j in range(model.count):
+        mine = rev[rev_base[j] + model.edge_stride * np.arange(rev_deg[j])]
+        assert (model.neighbours.numpy()[mine] == j).all()
+        assert sorted(owner[mine].tolist()) == sorted(
+            i for i, r in enumerate(rows) if j in r)
 
 
 def test_every_phyxel_has_enough_spread_neighbours(cloud):
@@ -61,7 +74,7 @@ def test_every_phyxel_has_enough_spread_neighbours(cloud):
 def test_gradient_weights_match_the_least_squares_oracle(cloud):
     model, rest, rows = cloud
     rng = np.random.default_rng(0)
-    weights = rng.uniform(0.2, 1.0, model.edge_count)  # as after occlusion
+    weights = rng.uniform(0.2, 1.0, model.edge_slots)  # as after occlusion
     model.pair_weights.assign(weights.astype(np.float32))
     model.update_mls()
     try:
@@ -183,8 +196,7 @@ def test_integration_matches_oracle_substep():
     state.v.assign(v.astype(np.float32))
     dt = 1e-4
     solver.step(state, out, Control("cpu"), dt)
-    off, nb = model.offsets.numpy(), model.neighbours.numpy()
-    rows = [nb[off[i]:off[i + 1]] for i in range(model.count)]
+    rows = model.rows(model.neighbours.numpy())
     d = host_rows(model.d.numpy().astype(np.float64), model)
     c = host_rows(model.c.numpy().astype(np.float64), model)
     force = ref.elastic_forces(rest, x, rows, d, c, model.volume.numpy().astype(np.float64),
@@ -229,3 +241,37 @@ def test_neighbourhoods_of_no_queries_are_empty(cloud):
     empty = wp.zeros(0, dtype=wp.vec3, device="cpu")
     hood = find_neighbourhoods(model.grid, model.rest, empty, 4, 0.01, 1.5, False, "cpu")
     assert hood.offsets.numpy().tolist() == [0] and len(hood.counts) == 0
+
+
+@pytest.mark.parametrize("stride", [1, 4, 32])
+def test_sliced_rows_interleave_chunks_without_overlap(stride):
+    from surgical_cut.meshless.model import sliced_rows
+
+    counts = np.random.default_rng(stride).integers(0, 9, 37)
+    base, total = sliced_rows(counts, stride)
+    slots = np.concatenate([base[i] + stride * np.arange(c) for i, c in enumerate(counts)])
+    assert len(np.unique(slots)) == counts.sum() and slots.max() < total
+    if stride == 1:  # plain CSR
+        np.testing.assert_array_equal(base, np.concatenate([[0], np.cumsum(counts)[:-1]]))
+
+
+def test_gpu_row_layout_gives_the_same_substep_bit_for_bit():
+    # the interleaved rows CUDA uses, run on the CPU: same sums in the same order
+    scene = block_scene(damping=1.0)
+    samples = sample_phyxels(scene, jitter=0.3, seed=2)
+    rng = np.random.default_rng(9)
+    x0 = samples.positions + rng.normal(size=samples.positions.shape) * 2e-4
+    out = []
+    for stride in (1, 32):
+        model = Model(samples, scene.material, SPACING, edge_stride=stride)
+        assert model.edge_stride == stride and model.edge_slots >= model.edge_count
+        solver = Solver(model, [0, 0, -9.81], 1.0)
+        a, b = model.state(), model.state()
+        a.x.assign(x0.astype(np.float32))
+        for _ in range(5):
+            solver.step(a, b, Control("cpu"), 1e-4)
+            a, b = b, a
+        out.append((a.x.numpy(), a.v.numpy(), solver.energy(a)["elastic"]))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    assert out[0][2] == out[1][2]

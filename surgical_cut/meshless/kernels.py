@@ -4,8 +4,10 @@ Forward-only kernels (no adjoints): they mutate locals in loops.
 
 Conventions (used everywhere in ``meshless/`` and its oracle ``reference/meshless.py``):
 
-- phyxel ``i`` has a row ``offsets[i]:offsets[i+1]`` of neighbours ``j = neighbours[k]``
-  (CSR, ``i`` itself excluded); ``x_ij = rest[j] - rest[i]`` [m];
+- phyxel ``i`` has ``degree[i]`` neighbours ``j = neighbours[k]``, ``i`` itself excluded, at
+  edge slots ``k = base[i] + s * stride``, s < degree[i] (sliced rows: with ``stride`` 32
+  the rows of 32 consecutive phyxels are interleaved, so a GPU warp reads each slot
+  coalesced; with stride 1 this is plain CSR); ``x_ij = rest[j] - rest[i]`` [m];
 - kernel weight ``w_ij = pair_weights[k] * (1 - |x_ij|^2 / h_i^2)^3`` for ``|x_ij| < h_i``;
   ``pair_weights`` is 1 unless a cut hides ``j`` from ``i`` (occlusion disks);
 - moment matrix ``A_i = sum_j w_ij x_ij x_ij^T`` (eq. 4) and ``d_ij = A_i^-1 x_ij w_ij``, so the
@@ -48,13 +50,15 @@ def compute_kernel_weight(r: float, h: float):
 
 @wp.func
 def compute_displacement_gradient(i: int, rest: wp.array(dtype=wp.vec3),
-                                  x: wp.array(dtype=wp.vec3), offsets: wp.array(dtype=wp.int32),
+                                  x: wp.array(dtype=wp.vec3), base: wp.array(dtype=wp.int32),
+                                  degree: wp.array(dtype=wp.int32), stride: int,
                                   neighbours: wp.array(dtype=wp.int32),
                                   d: wp.array(dtype=wp.vec3)):
     """D_i = sum_j (u_j - u_i) d_ij^T [-], mat33 (eq. 4)."""
     ui = x[i] - rest[i]
     grad = wp.mat33(0.0)
-    for k in range(offsets[i], offsets[i + 1]):
+    for s in range(degree[i]):
+        k = base[i] + s * stride
         j = neighbours[k]
         grad += wp.outer(x[j] - rest[j] - ui, d[k])
     return grad
@@ -175,7 +179,8 @@ def compute_linear_inverse(a: wp.mat33, rank_tolerance: float):
 
 @wp.kernel
 def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=float),
-                         offsets: wp.array(dtype=wp.int32),
+                         base: wp.array(dtype=wp.int32),
+                         degree: wp.array(dtype=wp.int32), stride: int,
                          neighbours: wp.array(dtype=wp.int32),
                          pair_weights: wp.array(dtype=float), rank_tolerance: float,
                          d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
@@ -197,7 +202,8 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
     h = radii[i]
     a = wp.mat33(0.0)
     m = mat99(0.0)
-    for k in range(offsets[i], offsets[i + 1]):
+    for slot in range(degree[i]):
+        k = base[i] + slot * stride
         xij = rest[neighbours[k]] - x
         w = compute_kernel_weight(wp.length(xij), h) * pair_weights[k]
         a += w * wp.outer(xij, xij)
@@ -253,7 +259,8 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
         basis[i] = 0
     trace = wp.trace(a)
     total = wp.vec3(0.0)
-    for k in range(offsets[i], offsets[i + 1]):
+    for slot in range(degree[i]):
+        k = base[i] + slot * stride
         xij = rest[neighbours[k]] - x
         w = compute_kernel_weight(wp.length(xij), h) * pair_weights[k]
         dk = inv * xij * w
@@ -270,7 +277,8 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
 
 @wp.kernel
 def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
-                          offsets: wp.array(dtype=wp.int32),
+                          base: wp.array(dtype=wp.int32),
+                          degree: wp.array(dtype=wp.int32), stride: int,
                           neighbours: wp.array(dtype=wp.int32), d: wp.array(dtype=wp.vec3),
                           d_sum: wp.array(dtype=wp.vec3), c: wp.array(dtype=float),
                           volume: wp.array(dtype=float), lam_stvk: float, mu: float, kv: float,
@@ -288,7 +296,7 @@ def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.ve
     """
     i = wp.tid()
     ui = x[i] - rest[i]
-    grad = compute_displacement_gradient(i, rest, x, offsets, neighbours, d)
+    grad = compute_displacement_gradient(i, rest, x, base, degree, stride, neighbours, d)
     f = wp.identity(n=3, dtype=float) + grad
     strain = 0.5 * (wp.transpose(f) * f - wp.identity(n=3, dtype=float))
     if plastic_in.shape[0] > 0:
@@ -311,7 +319,8 @@ def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.ve
     # the misses first (parked in pair_force), with G = sum_j c_ij e_ij x_ij^T
     g = wp.mat33(0.0)
     own = wp.vec3(0.0)
-    for k in range(offsets[i], offsets[i + 1]):
+    for slot in range(degree[i]):
+        k = base[i] + slot * stride
         nb = neighbours[k]
         xij = rest[nb] - rest[i]
         miss = (ksv * c[k]) * (x[nb] - rest[nb] - ui - grad * xij)
@@ -320,7 +329,8 @@ def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.ve
         own += miss
     sv -= g
     own += sv * d_sum[i]
-    for k in range(offsets[i], offsets[i + 1]):
+    for slot in range(degree[i]):
+        k = base[i] + slot * stride
         pair_force[k] = pair_force[k] + sv * d[k]
     own_force[i] = own
 
@@ -329,7 +339,8 @@ def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.ve
 def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec3),
                       mass: wp.array(dtype=float), fixed: wp.array(dtype=wp.int32),
                       own_force: wp.array(dtype=wp.vec3), pair_force: wp.array(dtype=wp.vec3),
-                      rev_offsets: wp.array(dtype=wp.int32), rev_edge: wp.array(dtype=wp.int32),
+                      rev_base: wp.array(dtype=wp.int32), rev_degree: wp.array(dtype=wp.int32),
+                      stride: int, rev_edge: wp.array(dtype=wp.int32),
                       gravity: wp.vec3, damping: float, dt: float, speed_limit: float,
                       tool: wp.array(dtype=wp.vec3), tool_radius: float, alpha: float,
                       x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
@@ -355,8 +366,8 @@ def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec
         return
     m = mass[j]
     force = m * gravity + own_force[j]
-    for r in range(rev_offsets[j], rev_offsets[j + 1]):
-        force -= pair_force[rev_edge[r]]
+    for slot in range(rev_degree[j]):
+        force -= pair_force[rev_edge[rev_base[j] + slot * stride]]
     v = (v_in[j] + (dt / m) * force) / (1.0 + damping * dt)
     speed = wp.length(v)
     if speed > speed_limit:
@@ -390,32 +401,35 @@ def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec
 
 @wp.kernel
 def compute_displacement_gradients(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
-                                   offsets: wp.array(dtype=wp.int32),
+                                   base: wp.array(dtype=wp.int32),
+                                   degree: wp.array(dtype=wp.int32), stride: int,
                                    neighbours: wp.array(dtype=wp.int32),
                                    d: wp.array(dtype=wp.vec3),
                                    gradients: wp.array(dtype=wp.mat33)):
     """D_i per phyxel [-], mat33 (for the surface coupling and the strain energy)."""
     i = wp.tid()
-    gradients[i] = compute_displacement_gradient(i, rest, x, offsets, neighbours, d)
+    gradients[i] = compute_displacement_gradient(i, rest, x, base, degree, stride, neighbours, d)
 
 
 @wp.kernel
 def compute_strain_energy(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
-                          offsets: wp.array(dtype=wp.int32),
+                          base: wp.array(dtype=wp.int32),
+                          degree: wp.array(dtype=wp.int32), stride: int,
                           neighbours: wp.array(dtype=wp.int32), d: wp.array(dtype=wp.vec3),
                           c: wp.array(dtype=float), volume: wp.array(dtype=float),
                           lam_stvk: float, mu: float, kv: float, ks: float,
                           energy: wp.array(dtype=float)):
     """energy[i] = vol_i (psi(F_i) + ks/2 sum_j c_ij |e_ij|^2) [J] (plastic strain ignored)."""
     i = wp.tid()
-    grad = compute_displacement_gradient(i, rest, x, offsets, neighbours, d)
+    grad = compute_displacement_gradient(i, rest, x, base, degree, stride, neighbours, d)
     f = wp.identity(n=3, dtype=float) + grad
     e = 0.5 * (wp.transpose(f) * f - wp.identity(n=3, dtype=float))
     tr = wp.trace(e)
     j = wp.determinant(f) - 1.0
     ui = x[i] - rest[i]
     stab = float(0.0)
-    for k in range(offsets[i], offsets[i + 1]):
+    for slot in range(degree[i]):
+        k = base[i] + slot * stride
         nb = neighbours[k]
         miss = x[nb] - rest[nb] - ui - grad * (rest[nb] - rest[i])
         stab += c[k] * wp.dot(miss, miss)

@@ -25,6 +25,9 @@ SUPPORT_SCALE = 1.5
 SUPPORT_MAX_SPACINGS = 4.0
 #: Stiffness of the stabilisation term (see kernels.py), as a multiple of mu.
 STABILISATION = 0.5
+#: Rows of this many consecutive phyxels are interleaved on CUDA devices, so that a warp's
+#: threads read neighbour slot s of their rows from one contiguous run (coalesced).
+EDGE_STRIDE = 32
 #: Eigenvalues of A_i below this fraction of its largest are not inverted (regularised).
 RANK_TOLERANCE = 1e-3
 
@@ -67,6 +70,21 @@ def find_neighbourhoods(grid: wp.HashGrid, points: wp.array, queries: wp.array, 
     return Neighbourhoods(radii, offsets, indices, host_counts)
 
 
+def sliced_rows(counts: np.ndarray, stride: int) -> tuple[np.ndarray, int]:
+    """Sliced layout of rows of ``counts`` entries: chunks of ``stride`` consecutive rows,
+    each chunk as wide as its longest row, entry s of row i at ``base[i] + s * stride``.
+    Returns ``base`` (N,) int32 and the number of slots (padding included; stride 1 is CSR)."""
+    n = len(counts)
+    chunks = -(-n // stride)
+    padded = np.zeros(chunks * stride, np.int64)
+    padded[:n] = counts
+    width = padded.reshape(chunks, stride).max(axis=1) if chunks else np.zeros(0, np.int64)
+    chunk_start = np.concatenate([[0], np.cumsum(width * stride)])
+    row = np.arange(n)
+    base = chunk_start[row // stride] + row % stride
+    return base.astype(np.int32), int(chunk_start[-1])
+
+
 @dataclass
 class State:
     """Per-step state: positions ``x`` [m] and velocities ``v`` [m/s], (N,) vec3; plastic
@@ -88,10 +106,12 @@ class Model:
     """Static description of the meshless body on one device.
 
     Arrays (device): ``rest`` [m] (N,) vec3, ``mass`` [kg], ``volume`` [m^3] and ``radii``
-    (support h_i) [m] (N,) float, ``fixed`` (N,) int32; neighbour CSR ``offsets`` (N+1,),
-    ``neighbours`` (E,); per-edge ``pair_weights`` (E,) float (1 = fully visible) and
-    ``d`` (E,) vec3 [1/m] with ``d_sum`` (N,) vec3 and stabilisation weights ``c`` (E,)
-    [1/m^2] (see ``kernels.py``); reverse CSR ``rev_offsets`` (N+1,), ``rev_edge`` (E,).
+    (support h_i) [m] (N,) float, ``fixed`` (N,) int32. Neighbour rows in sliced layout
+    (``kernels.py``): ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``; per edge slot
+    (S,) ``neighbours`` int32, ``pair_weights`` float (1 = fully visible), ``d`` vec3 [1/m]
+    and stabilisation weights ``c`` [1/m^2], with ``d_sum`` (N,) vec3. Reverse rows (the
+    edge slots of the rows that list each phyxel) ``rev_base``, ``rev_degree`` (N,) and
+    ``rev_edge`` in the same layout. ``edge_count`` real edges, ``edge_slots`` S >= it.
     Material: ``lam_stvk``, ``mu``, ``kv``, ``ks`` [Pa] and the plasticity numbers.
 
     Counts (host): ``linear_fallback`` phyxels whose gradient is the linear fit of eq. 4 (too
@@ -100,7 +120,7 @@ class Model:
     """
 
     def __init__(self, samples: PhyxelSamples, material: Material, spacing: float,
-                 device: str = "cpu"):
+                 device: str = "cpu", edge_stride: int | None = None):
         self.device = device
         self.spacing = float(spacing)
         self.count = len(samples.positions)
@@ -129,36 +149,61 @@ class Model:
         self.grid.build(self.rest, radius=2.0 * self.spacing)
         hood = find_neighbourhoods(self.grid, self.rest, self.rest, SUPPORT_POINTS, r_max,
                                    SUPPORT_SCALE, True, device)
-        self.radii, self.offsets, self.neighbours = hood.radii, hood.offsets, hood.indices
+        self.radii = hood.radii
         self.neighbour_counts = hood.counts
         self.few_neighbours = int((hood.counts <= 3).sum())
         self.edge_count = int(hood.counts.sum())
-        self.pair_weights = wp.full(max(self.edge_count, 1), 1.0, dtype=float, device=device)
-        self.d = wp.zeros(max(self.edge_count, 1), dtype=wp.vec3, device=device)
+        if edge_stride is None:  # interleave for GPU warps; plain CSR suits a CPU's caches
+            edge_stride = EDGE_STRIDE if wp.get_device(device).is_cuda else 1
+        self.edge_stride = int(edge_stride)
+        base, self.edge_slots = sliced_rows(hood.counts, self.edge_stride)
+        slots = base[np.repeat(np.arange(n), hood.counts)] + self.edge_stride * (
+            np.arange(self.edge_count) - np.repeat(hood.offsets.numpy()[:-1], hood.counts))
+        targets = hood.indices.numpy()[:self.edge_count]
+        self._slots = slots  # host: edge slot of each CSR edge, in row order
+        size = max(self.edge_slots, 1)
+        neighbours = np.zeros(size, np.int32)
+        neighbours[slots] = targets
+        self.edge_base = wp.array(base, dtype=wp.int32, device=device)
+        self.degree = wp.array(hood.counts.astype(np.int32), dtype=wp.int32, device=device)
+        self.neighbours = wp.array(neighbours, dtype=wp.int32, device=device)
+        self.pair_weights = wp.full(size, 1.0, dtype=float, device=device)
+        self.d = wp.zeros(size, dtype=wp.vec3, device=device)
         self.d_sum = wp.zeros(n, dtype=wp.vec3, device=device)
-        self.c = wp.zeros(max(self.edge_count, 1), dtype=float, device=device)
+        self.c = wp.zeros(size, dtype=float, device=device)
         self._basis = wp.zeros(n, dtype=wp.int32, device=device)
-        self._reverse()
+        self._reverse(targets, slots)
         self.update_mls()
 
-    def _reverse(self) -> None:
-        """Reverse CSR: for each phyxel j, the edges of the rows that list j, in edge order
-        (a stable sort, so the force gather has a fixed order)."""
-        n, e = self.count, self.edge_count
-        targets = self.neighbours.numpy()[:e]
-        order = np.argsort(targets, kind="stable").astype(np.int32)
-        rev_offsets = np.zeros(n + 1, np.int32)
-        np.cumsum(np.bincount(targets, minlength=n), out=rev_offsets[1:])
+    def _reverse(self, targets: np.ndarray, slots: np.ndarray) -> None:
+        """Reverse rows: for each phyxel j, the edge slots of the rows that list j, in row
+        order (a stable sort, so the force gather has a fixed order on every device)."""
+        n = self.count
+        order = np.argsort(targets, kind="stable")
+        counts = np.bincount(targets, minlength=n)
+        base, total = sliced_rows(counts, self.edge_stride)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        rank = np.arange(len(order)) - np.repeat(starts, counts)
+        rev_edge = np.zeros(max(total, 1), np.int32)
+        rev_edge[base[targets[order]] + self.edge_stride * rank] = slots[order]
         d = self.device
-        self.rev_offsets = wp.array(rev_offsets, dtype=wp.int32, device=d)
-        self.rev_edge = wp.array(order if e else np.zeros(1, np.int32), dtype=wp.int32, device=d)
+        self.rev_base = wp.array(base, dtype=wp.int32, device=d)
+        self.rev_degree = wp.array(counts.astype(np.int32), dtype=wp.int32, device=d)
+        self.rev_edge = wp.array(rev_edge, dtype=wp.int32, device=d)
+
+    def rows(self, values: np.ndarray) -> list[np.ndarray]:
+        """Per-phyxel rows of a per-edge-slot host array (S, ...), in neighbour order."""
+        bounds = np.concatenate([[0], np.cumsum(self.neighbour_counts)])
+        by_edge = np.asarray(values)[self._slots]
+        return [by_edge[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
     def update_mls(self) -> None:
         """Recomputes A_i^-1 and ``d`` from ``pair_weights`` (after a cut changed them)."""
         if self.count:
             wp.launch(compute_mls_matrices, dim=self.count,
-                      inputs=[self.rest, self.radii, self.offsets, self.neighbours,
-                              self.pair_weights, RANK_TOLERANCE],
+                      inputs=[self.rest, self.radii, self.edge_base, self.degree,
+                              self.edge_stride, self.neighbours, self.pair_weights,
+                              RANK_TOLERANCE],
                       outputs=[self.d, self.d_sum, self.c, self._basis], device=self.device)
         basis = self._basis.numpy()
         self.linear_fallback = int((basis == 1).sum())

@@ -71,7 +71,7 @@ class Solver:
         self.damping = float(damping)
         d = model.device
         self.own_force = wp.zeros(max(model.count, 1), dtype=wp.vec3, device=d)
-        self.pair_force = wp.zeros(max(model.edge_count, 1), dtype=wp.vec3, device=d)
+        self.pair_force = wp.zeros(max(model.edge_slots, 1), dtype=wp.vec3, device=d)
         #: [inverted phyxels, clamped speeds, contacts, -] summed since ``reset_counters``
         self.counters = wp.zeros(4, dtype=wp.int32, device=d)
         #: tissue-on-tool impulse since ``reset_counters``: (force [N s], torque [N m s])
@@ -130,14 +130,16 @@ class Solver:
         d = m.device
         yld, creep, cap = m.plastic_numbers
         wp.launch(compute_phyxel_forces, dim=m.count,
-                  inputs=[m.rest, state_in.x, m.offsets, m.neighbours, m.d, m.d_sum, m.c,
+                  inputs=[m.rest, state_in.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
+                          m.d, m.d_sum, m.c,
                           m.volume, m.lam_stvk, m.mu, m.kv, m.ks, yld, creep, cap, dt,
                           state_in.plastic],
                   outputs=[state_out.plastic, self.own_force, self.pair_force, self.counters],
                   device=d)
         wp.launch(integrate_phyxels, dim=m.count,
                   inputs=[state_in.x, state_in.v, m.mass, m.fixed, self.own_force,
-                          self.pair_force, m.rev_offsets, m.rev_edge, self.gravity,
+                          self.pair_force, m.rev_base, m.rev_degree, m.edge_stride,
+                          m.rev_edge, self.gravity,
                           self.damping, dt, SPEED_LIMIT_SPACINGS * m.spacing / dt,
                           control.tool, control.radius, alpha],
                   outputs=[state_out.x, state_out.v, self.wrench, self.counters], device=d)
@@ -148,7 +150,8 @@ class Solver:
         out = wp.zeros(m.count, dtype=wp.mat33, device=m.device) if out is None else out
         if m.count:
             wp.launch(compute_displacement_gradients, dim=m.count,
-                      inputs=[m.rest, state.x, m.offsets, m.neighbours, m.d], outputs=[out],
+                      inputs=[m.rest, state.x, m.edge_base, m.degree, m.edge_stride,
+                              m.neighbours, m.d], outputs=[out],
                       device=m.device)
         return out
 
@@ -159,7 +162,8 @@ class Solver:
         e = wp.zeros(m.count, dtype=float, device=m.device)
         if m.count:
             wp.launch(compute_strain_energy, dim=m.count,
-                      inputs=[m.rest, state.x, m.offsets, m.neighbours, m.d, m.c, m.volume,
+                      inputs=[m.rest, state.x, m.edge_base, m.degree, m.edge_stride,
+                              m.neighbours, m.d, m.c, m.volume,
                               m.lam_stvk, m.mu, m.kv, m.ks],
                       outputs=[e], device=m.device)
         mass = m.mass.numpy().astype(np.float64)
