@@ -30,10 +30,11 @@ SUBSTEPS = 20
 COUNTS = {"cpu": (1_000, 3_000, 10_000),
           "cuda": (1_000, 10_000, 100_000, 300_000, 1_000_000)}
 # bytes per phyxel and per edge that one substep reads or writes once (see kernels.py):
-# forces: rest, x, offsets, d_sum, volume in; own_force out; per edge neighbours, d, c in,
-# pair_force out. Integrate: x, v, mass, fixed, own_force, rev_offsets in; x, v out; per edge
-# rev_edge, pair_force in.
-BYTES_PER_PHYXEL = (12 + 12 + 4 + 12 + 4 + 12) + (12 + 12 + 4 + 4 + 12 + 4 + 12 + 12)
+# forces: rest, x, edge_base, degree, d_sum, c_moment, c_sum, volume in; own_force out; per
+# edge neighbours, d, c in, pair_force out. Integrate: x, v, mass, fixed, own_force, rev_base,
+# rev_degree in; x, v out; per edge rev_edge, pair_force in.
+BYTES_PER_PHYXEL = (12 + 12 + 4 + 4 + 12 + 36 + 12 + 4 + 12) + (12 + 12 + 4 + 4 + 12 + 4 + 4
+                                                               + 12 + 12)
 BYTES_PER_EDGE = (4 + 12 + 4 + 12) + (4 + 12)
 
 

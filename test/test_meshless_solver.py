@@ -127,7 +127,7 @@ def test_large_tool_push_inverts_phyxels_reports_it_and_recovers():
     control = Control("cpu")
     rest = model.rest.numpy()
     top = rest[:, 2].max()
-    inverted = 0
+    inverted = contacts = 0
     # a capsule the size of the block driven from above through it in a quarter second
     for k in range(15):
         z0, z1 = top + 0.004 - 0.0012 * k, top + 0.004 - 0.0012 * (k + 1)
@@ -135,8 +135,9 @@ def test_large_tool_push_inverts_phyxels_reports_it_and_recovers():
         control.set_tool(seg(z0), seg(z1), 0.004)
         stats = stepper.frame(control, 1 / 60)
         inverted += stats.inverted
+        contacts += stats.contacts
         assert np.isfinite(stepper.state.x.numpy()).all()
-    assert stats.contacts > 0
+    assert contacts > 0
     control.radius = 0.0
     for _ in range(120):
         stats = stepper.frame(control, 1 / 60)

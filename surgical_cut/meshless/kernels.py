@@ -184,9 +184,11 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
                          neighbours: wp.array(dtype=wp.int32),
                          pair_weights: wp.array(dtype=float), rank_tolerance: float,
                          d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
-                         c: wp.array(dtype=float), basis: wp.array(dtype=wp.int32)):
-    """Gradient weights d_ij [1/m] per neighbour, their sum per phyxel, and the
-    stabilisation weights c_ij = w_ij / tr(A_i) [1/m^2].
+                         c: wp.array(dtype=float), c_moment: wp.array(dtype=wp.mat33),
+                         c_sum: wp.array(dtype=wp.vec3), basis: wp.array(dtype=wp.int32)):
+    """Gradient weights d_ij [1/m] per neighbour, their sum per phyxel, the stabilisation
+    weights c_ij = w_ij / tr(A_i) [1/m^2] and their rest moments per phyxel,
+    ``c_moment = sum_j c_ij x_ij x_ij^T`` [-] and ``c_sum = sum_j c_ij x_ij`` [1/m].
 
     The gradient is that of a weighted least-squares fit of u_j - u_i by a quadratic
     polynomial in x_ij (9 terms; the fit of eq. 4 extended, so that a bending field, quadratic,
@@ -259,6 +261,7 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
         basis[i] = 0
     trace = wp.trace(a)
     total = wp.vec3(0.0)
+    cs = wp.vec3(0.0)
     for slot in range(degree[i]):
         k = base[i] + slot * stride
         xij = rest[neighbours[k]] - x
@@ -272,7 +275,12 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
         c[k] = 0.0
         if trace > 0.0:
             c[k] = w / trace
+            cs += c[k] * xij
     d_sum[i] = total
+    c_sum[i] = cs
+    c_moment[i] = wp.mat33(0.0)
+    if trace > 0.0:
+        c_moment[i] = a / trace
 
 
 @wp.kernel
@@ -281,6 +289,7 @@ def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.ve
                           degree: wp.array(dtype=wp.int32), stride: int,
                           neighbours: wp.array(dtype=wp.int32), d: wp.array(dtype=wp.vec3),
                           d_sum: wp.array(dtype=wp.vec3), c: wp.array(dtype=float),
+                          c_moment: wp.array(dtype=wp.mat33), c_sum: wp.array(dtype=wp.vec3),
                           volume: wp.array(dtype=float), lam_stvk: float, mu: float, kv: float,
                           ks: float, plastic_yield: float, plastic_creep: float,
                           plastic_max: float, dt: float, plastic_in: wp.array(dtype=wp.mat33),
@@ -296,7 +305,18 @@ def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.ve
     """
     i = wp.tid()
     ui = x[i] - rest[i]
-    grad = compute_displacement_gradient(i, rest, x, base, degree, stride, neighbours, d)
+    # one pass for D and for the sums the stabilisation needs (see the module docstring):
+    # G = ks (B - D C), B = sum c du x^T, C = sum c x x^T; sum c e = sum c du - D sum c x
+    grad = wp.mat33(0.0)
+    moment = wp.mat33(0.0)
+    moved = wp.vec3(0.0)
+    for slot in range(degree[i]):
+        k = base[i] + slot * stride
+        nb = neighbours[k]
+        du = x[nb] - rest[nb] - ui
+        grad += wp.outer(du, d[k])
+        moment += c[k] * wp.outer(du, rest[nb] - rest[i])
+        moved += c[k] * du
     f = wp.identity(n=3, dtype=float) + grad
     strain = 0.5 * (wp.transpose(f) * f - wp.identity(n=3, dtype=float))
     if plastic_in.shape[0] > 0:
@@ -316,23 +336,13 @@ def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.ve
     if j <= 0.0:
         wp.atomic_add(counters, 0, 1)
     ksv = ks * volume[i]
-    # the misses first (parked in pair_force), with G = sum_j c_ij e_ij x_ij^T
-    g = wp.mat33(0.0)
-    own = wp.vec3(0.0)
+    sv -= ksv * (moment - grad * c_moment[i])
+    own_force[i] = sv * d_sum[i] + ksv * (moved - grad * c_sum[i])
     for slot in range(degree[i]):
         k = base[i] + slot * stride
         nb = neighbours[k]
         xij = rest[nb] - rest[i]
-        miss = (ksv * c[k]) * (x[nb] - rest[nb] - ui - grad * xij)
-        pair_force[k] = miss
-        g += wp.outer(miss, xij)
-        own += miss
-    sv -= g
-    own += sv * d_sum[i]
-    for slot in range(degree[i]):
-        k = base[i] + slot * stride
-        pair_force[k] = pair_force[k] + sv * d[k]
-    own_force[i] = own
+        pair_force[k] = sv * d[k] + (ksv * c[k]) * (x[nb] - rest[nb] - ui - grad * xij)
 
 
 @wp.kernel

@@ -109,7 +109,8 @@ class Model:
     (support h_i) [m] (N,) float, ``fixed`` (N,) int32. Neighbour rows in sliced layout
     (``kernels.py``): ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``; per edge slot
     (S,) ``neighbours`` int32, ``pair_weights`` float (1 = fully visible), ``d`` vec3 [1/m]
-    and stabilisation weights ``c`` [1/m^2], with ``d_sum`` (N,) vec3. Reverse rows (the
+    and stabilisation weights ``c`` [1/m^2], with ``d_sum`` (N,) vec3 and the rest moments
+    ``c_moment`` (N,) mat33 and ``c_sum`` (N,) vec3 of ``c``. Reverse rows (the
     edge slots of the rows that list each phyxel) ``rev_base``, ``rev_degree`` (N,) and
     ``rev_edge`` in the same layout. ``edge_count`` real edges, ``edge_slots`` S >= it.
     Material: ``lam_stvk``, ``mu``, ``kv``, ``ks`` [Pa] and the plasticity numbers.
@@ -171,6 +172,8 @@ class Model:
         self.d = wp.zeros(size, dtype=wp.vec3, device=device)
         self.d_sum = wp.zeros(n, dtype=wp.vec3, device=device)
         self.c = wp.zeros(size, dtype=float, device=device)
+        self.c_moment = wp.zeros(n, dtype=wp.mat33, device=device)
+        self.c_sum = wp.zeros(n, dtype=wp.vec3, device=device)
         self._basis = wp.zeros(n, dtype=wp.int32, device=device)
         self._reverse(targets, slots)
         self.update_mls()
@@ -204,7 +207,8 @@ class Model:
                       inputs=[self.rest, self.radii, self.edge_base, self.degree,
                               self.edge_stride, self.neighbours, self.pair_weights,
                               RANK_TOLERANCE],
-                      outputs=[self.d, self.d_sum, self.c, self._basis], device=self.device)
+                      outputs=[self.d, self.d_sum, self.c, self.c_moment, self.c_sum,
+                               self._basis], device=self.device)
         basis = self._basis.numpy()
         self.linear_fallback = int((basis == 1).sum())
         self.regularised = int((basis == 2).sum())

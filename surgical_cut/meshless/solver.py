@@ -131,8 +131,8 @@ class Solver:
         yld, creep, cap = m.plastic_numbers
         wp.launch(compute_phyxel_forces, dim=m.count,
                   inputs=[m.rest, state_in.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
-                          m.d, m.d_sum, m.c,
-                          m.volume, m.lam_stvk, m.mu, m.kv, m.ks, yld, creep, cap, dt,
+                          m.d, m.d_sum, m.c, m.c_moment, m.c_sum, m.volume, m.lam_stvk, m.mu,
+                          m.kv, m.ks, yld, creep, cap, dt,
                           state_in.plastic],
                   outputs=[state_out.plastic, self.own_force, self.pair_force, self.counters],
                   device=d)
