@@ -139,7 +139,7 @@ def main() -> None:
         verdict = "met" if ratio <= 3 else f"missed by {ratio / 3:.1f}x"
         lines += ["", f"Goal: the substep within 3x of its floor at 100k phyxels (on an "
                   f"H100): {ratio:.1f}x at {near['count']:,} phyxels here, **{verdict}**. The "
-                  "floor counts each array once; the force kernel's three passes over each "
+                  "floor counts each array once; the force kernel's two passes over each "
                   "neighbour row, its float math per pair and the scattered reads of "
                   "neighbours' positions are not in it."]
     lines += ["", "The stable substep shrinks with the spacing (dt ~ spacing / wave speed), so "
