@@ -36,3 +36,15 @@ def write_doc(name: str, lines: list[str]) -> None:
     docs.mkdir(exist_ok=True)
     (docs / name).write_text("\n".join(lines) + "\n")
     print(f"wrote {docs / name}")
+
+
+def device_bench(parser) -> tuple:
+    """Adds ``--device`` to a bench's parser, parses, starts Warp quietly; returns the
+    arguments and the device kind ('cpu' or 'cuda') that names the bench's doc."""
+    import warp as wp
+
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args()
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    return args, "cuda" if args.device.startswith("cuda") else "cpu"

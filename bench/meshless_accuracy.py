@@ -18,7 +18,7 @@ import time
 
 import warp as wp
 
-from bench.machine import describe, write_doc
+from bench.machine import describe, device_bench, write_doc
 from surgical_cut.meshless import Control, Model, NodeCoupling, Solver, Substepper, sample_phyxels
 from surgical_cut.reference.cantilever import (Cantilever, euler_bernoulli_tip_deflection,
                                                fem_tip_deflection)
@@ -56,12 +56,7 @@ def tip_deflection(beam: Cantilever, across: int, device: str) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--device", default="cpu")
-    args = parser.parse_args()
-    wp.config.log_level = wp.LOG_WARNING
-    wp.init()
-    kind = "cuda" if args.device.startswith("cuda") else "cpu"
+    args, kind = device_bench(argparse.ArgumentParser(description=__doc__.split("\n")[0]))
     beam = Cantilever()
     fem = {}
     for cells in FEM_CELLS:

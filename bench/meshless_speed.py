@@ -21,7 +21,7 @@ import time
 import numpy as np
 import warp as wp
 
-from bench.machine import describe, write_doc
+from bench.machine import describe, device_bench, write_doc
 from surgical_cut.meshless import Control, Model, Solver, Substepper, sample_phyxels
 from surgical_cut.scene import load_scene
 
@@ -95,14 +95,10 @@ def time_substep(count: int, device: str, repeats: int, edge_stride: int | None)
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--device", default="cpu")
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--edge-stride", type=int, default=None,
                         help="neighbour-row layout (1 = CSR; default: 32 on CUDA, 1 on CPU)")
-    args = parser.parse_args()
-    wp.config.log_level = wp.LOG_WARNING
-    wp.init()
-    kind = "cuda" if args.device.startswith("cuda") else "cpu"
+    args, kind = device_bench(parser)
     bandwidth = copy_bandwidth(args.device)
     rows = []
     for count in COUNTS[kind]:

@@ -24,7 +24,7 @@ import time
 import numpy as np
 import warp as wp
 
-from bench.machine import describe, write_doc
+from bench.machine import describe, device_bench, write_doc
 from surgical_cut.meshless import Control, Model, NodeCoupling, Solver, Substepper, sample_phyxels
 from surgical_cut.reference.cantilever import Cantilever, fem_tip_deflection
 from surgical_cut.scene import load_scene
@@ -138,16 +138,9 @@ def _finite(row: dict, limit: float) -> bool:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--device", default="cpu")
-    args = parser.parse_args()
-    wp.config.log_level = wp.LOG_WARNING
-    wp.init()
-    kind = "cuda" if args.device.startswith("cuda") else "cpu"
+    args, kind = device_bench(argparse.ArgumentParser(description=__doc__.split("\n")[0]))
     beam = Cantilever()
-    lam = beam.youngs_modulus * beam.poisson_ratio / (
-        (1 + beam.poisson_ratio) * (1 - 2 * beam.poisson_ratio))
-    mu = beam.youngs_modulus / (2 * (1 + beam.poisson_ratio))
+    lam, mu = load_scene(beam.scene(beam.height / 4, damping=0.0)).material.lame
     reference = fem_tip_deflection(beam, 6)
     print(f"scikit-fem: {reference * 1e3:.4f} mm", flush=True)
 
