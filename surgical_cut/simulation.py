@@ -10,10 +10,12 @@ The public, ROS-free Python API::
 
 Stages with no work in a frame are skipped and do not appear in ``FrameStats.timings``.
 The surface is the splitting-cubes surface of the scene's shape and of every cut so far;
-the blade cuts along its sweep between consecutive poses. The meshless solver (phyxels)
-deforms the body under gravity, the fixed region and the tool's contact, and the surface
-follows it through its grid nodes (eq. 5). Cuts are still placed in rest space as if the
-body were undeformed; the occlusion and model stages come with the cutting physics.
+the blade cuts along its sweep between consecutive poses, mapped from the deformed tissue
+back to rest space. Occlusion disks weaken the bonds of the phyxel pairs the cut passes
+between, the moment matrices of those phyxels are refitted, and pieces cut off small move
+rigidly. The meshless solver (phyxels) deforms the body under gravity, the fixed region and
+the tool's contact, and the surface follows it through its grid nodes (eq. 5), each node
+driven only by the phyxels it sees past the cuts.
 """
 
 from __future__ import annotations
@@ -26,14 +28,18 @@ from typing import Sequence
 
 import numpy as np
 
-from .cutting.sweep import blade_sweep, quat_to_matrix
+from .cutting.sweep import blade_stations, quat_to_matrix, strip_triangles
 from .meshless import (Control, Model, NodeCoupling, Solver, Substepper, SubstepStats,
                        sample_phyxels)
+from .meshless.pieces import PieceStats
+from .meshless.rest_map import RestMap
+from .occlusion import OcclusionDisks, OcclusionStats, cut_mesh
 from .scene import MeshShape, Scene
 from .shapes import shape_surface
 from .splitting_cubes.body import CutStats, SplittingCubes
 
-__all__ = ["Simulation", "FrameStats", "ToolPose", "CutStats", "resolve_device"]
+__all__ = ["Simulation", "FrameStats", "ToolPose", "CutStats", "OcclusionStats", "PieceStats",
+           "resolve_device"]
 
 #: Primitives are triangulated this much finer than the grid before they are inserted, so
 #: that the input polyhedron's own error stays well below the grid's.
@@ -43,8 +49,16 @@ PRIMITIVE_REFINEMENT = 4
 SWEEP_STEP_CELLS = 0.5
 
 #: The surface counts as changed when a vertex moved more than this [m] since it was last
-#: reported changed.
-SURFACE_TOLERANCE = 1e-7
+#: reported changed: a thousandth of a millimetre-scale grid cell; a body at rest after cuts
+#: keeps a float32 tremor of about 1e-7 m per frame that is not news.
+SURFACE_TOLERANCE = 2e-6
+
+#: Cut triangles meet the occlusion disks moved by this many phyxel spacings along the
+#: splitting cubes' perturbation (``SplittingCubes.nudge_direction``).
+OCCLUSION_NUDGE = 1e-3
+
+#: A blade whose motion leaves its axis by more than this (sine of the angle) is cutting.
+CUTTING_SLANT = 0.1
 
 #: Stage names in frame order; the ROS node appends "encode" and "publish".
 STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface")
@@ -84,6 +98,8 @@ class FrameStats:
 
     ``timings``: seconds per stage that ran this frame (see ``STAGES``); ``poses``: tool poses
     consumed; ``cut``: what the blade's sweep did (None when the tool did not move);
+    ``occlusion``: the disks the sweep's triangles touched and the bonds they weakened, and
+    ``pieces``: the body's pieces after the refit (both None when nothing was cut);
     ``solver``: the frame's substeps (counts of inverted, speed-clamped and contact phyxels,
     slow motion); ``surface_changed``: whether :meth:`Simulation.surface` differs from the
     last frame; ``triangles``: the surface's triangle count after the frame.
@@ -92,6 +108,8 @@ class FrameStats:
     timings: dict[str, float] = field(default_factory=dict)
     poses: int = 0
     cut: CutStats | None = None
+    occlusion: OcclusionStats | None = None
+    pieces: PieceStats | None = None
     solver: SubstepStats | None = None
     surface_changed: bool = False
     triangles: int = 0
@@ -116,6 +134,10 @@ class Simulation:
                            scene.resolution.phyxel_spacing, self.device)
         self.solver = Solver(self.model, scene.gravity, scene.material.damping)
         self.substepper = Substepper(self.solver)
+        self.occlusion = OcclusionDisks(self.model, scene.occlusion_samples_per_side)
+        self._rest_map = RestMap(self.model)
+        lo, hi = self.body.grid.origin, self.body.grid.origin + cell * (self.body.grid.dims - 1)
+        self._grid_bounds = np.stack([lo, hi])
         self._control = Control(self.device)
         self._queue: deque[ToolPose] = deque()
         self._restart()
@@ -166,11 +188,17 @@ class Simulation:
         if len(path) >= 2:
             t0 = time.perf_counter()
             tool = self.scene.tool
-            sweep = blade_sweep(np.array([p.position for p in path]),
-                                np.array([p.quat_xyzw for p in path]), tool.blade_start,
-                                tool.blade_end, SWEEP_STEP_CELLS * self.scene.resolution.grid_cell)
-            stats.cut = self.cut(sweep)
-            stats.timings["cut"] = time.perf_counter() - t0
+            stations = blade_stations(np.array([p.position for p in path]),
+                                      np.array([p.quat_xyzw for p in path]), tool.blade_start,
+                                      tool.blade_end,
+                                      SWEEP_STEP_CELLS * self.scene.resolution.grid_cell)
+            rest = self._sweep_to_rest(stations)
+            if len(rest):
+                stats.cut = self.body.cut(rest)
+                if stats.cut.new_edges:
+                    self._surface_dirty = True
+                stats.timings["cut"] = time.perf_counter() - t0
+                self._weaken_bonds(rest, stats)
 
         t0 = time.perf_counter()
         self._set_tool(path)
@@ -194,7 +222,13 @@ class Simulation:
     def _set_tool(self, path: list[ToolPose]) -> None:
         """The tool's contact capsule for this frame: its blade segment, swept from the
         frame's first to its last pose; none before a first pose. Its radius is the shaft's
-        plus half a phyxel spacing, as a phyxel stands for the tissue around it."""
+        plus half a phyxel spacing, as a phyxel stands for the tissue around it.
+
+        A blade that moves sideways (more than ``CUTTING_SLANT`` of its motion across its
+        axis) cuts what it meets and pushes nothing: pushing the tissue aside would move the
+        rest-space image of the blade from frame to frame, and the cut would wander around
+        the phyxels in its way and cut them out. Along its axis it pushes (and dents).
+        """
         if not path:
             self._control.radius = 0.0
             return
@@ -205,14 +239,66 @@ class Simulation:
             seg = pose.position + ends @ quat_to_matrix(pose.quat_xyzw).T
             return np.vstack([seg, pose.position])
 
-        self._control.set_tool(capsule(path[0]), capsule(path[-1]),
+        start, end = capsule(path[0]), capsule(path[-1])
+        blade = end[1] - end[0]
+        move = 0.5 * (end[0] + end[1] - start[0] - start[1])
+        across = np.linalg.norm(np.cross(blade, move))
+        sideways = across > CUTTING_SLANT * np.linalg.norm(blade) * np.linalg.norm(move)
+        self._control.set_tool(start, end, 0.0 if sideways else
                                tool.shaft_radius + 0.5 * self.model.spacing)
+
+    def _sweep_to_rest(self, stations: np.ndarray) -> np.ndarray:
+        """The frame's blade sweep (stations (S, B + 1, 3), world [m]) as rest-space cut
+        triangles. The first station is where the last frame's sweep ended in rest space:
+        the deformation has moved since, and mapping it again would leave a seam between
+        the two frames' cuts that the disks' rays could see through."""
+        rest = self._rest_map(self.substepper.state, stations.reshape(-1, 3),
+                              self.solver.pieces.piece).reshape(stations.shape)
+        if self._blade_rest is not None and self._blade_rest.shape == rest[0].shape:
+            rest[0] = self._blade_rest
+        self._blade_rest = rest[-1].copy()
+        return self._inside_grid(strip_triangles(rest))
+
+    def _inside_grid(self, rest: np.ndarray) -> np.ndarray:
+        """Rest-space triangles (K, 3, 3) [m] less those wholly outside the grid."""
+        lo, hi = self._grid_bounds
+        inside = (rest.max(axis=1) >= lo).all(axis=1) & (rest.min(axis=1) <= hi).all(axis=1)
+        return rest[inside]
+
+    def _to_rest(self, triangles: np.ndarray) -> np.ndarray:
+        """World-space triangles (K, 3, 3) [m] mapped to rest space through the current
+        deformation, those that fall wholly outside the grid dropped."""
+        tri = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
+        if len(tri) == 0:
+            return tri
+        return self._inside_grid(
+            self._rest_map(self.substepper.state, tri.reshape(-1, 3),
+                           self.solver.pieces.piece).reshape(-1, 3, 3))
+
+    def _weaken_bonds(self, rest: np.ndarray, stats: FrameStats) -> None:
+        """The occlusion and model stages of rest-space cut triangles (K, 3, 3) [m]: disks,
+        refitted rows, pieces; the surface's node kernels are rebuilt past the cuts."""
+        t0 = time.perf_counter()
+        # the splitting cubes' perturbation, larger: a cut through a row of phyxels (a
+        # lattice plane) leaves each of them on one definite side, the side its nodes are on
+        rest = rest + OCCLUSION_NUDGE * self.model.spacing * self.body.nudge_direction
+        self._cuts.append(rest)
+        self._cut_mesh = cut_mesh(np.concatenate(self._cuts), self.device)
+        self._coupling = None  # nodes see fewer phyxels now (and may be new)
+        stats.occlusion = self.occlusion.update(rest)
+        stats.timings["occlusion"] = time.perf_counter() - t0
+        if stats.occlusion.rows:
+            t0 = time.perf_counter()
+            self.model.update_mls(self.occlusion.changed)
+            self.solver.refresh()
+            stats.pieces = self.solver.pieces.update()
+            stats.timings["model"] = time.perf_counter() - t0
 
     def _deform_surface(self) -> None:
         """Moves the surface with the phyxels: grid nodes by eq. 5, vertices from nodes."""
         nodes = self.body.node_positions()
         if self._coupling is None or self._coupling.count != len(nodes):
-            self._coupling = NodeCoupling(self.model, nodes)
+            self._coupling = NodeCoupling(self.model, nodes, self._cut_mesh)
         node_u, node_grad = self._coupling.displacements(self.solver, self.substepper.state)
         vertices = self.body.deform(node_u.numpy(), node_grad.numpy())
         if (self._reported is None or len(self._reported) != len(vertices)
@@ -243,12 +329,15 @@ class Simulation:
         tissue's initial surface)."""
         return self.body.rest_surface.cut_faces
 
-    def cut(self, triangles: np.ndarray) -> CutStats:
-        """Cuts the tissue with world-space triangles [m], (K, 3, 3), at once.
+    def cut(self, triangles: np.ndarray) -> FrameStats:
+        """Cuts the tissue with world-space triangles [m], (K, 3, 3), at once, as the
+        blade's sweep does: mapped to rest space through the current deformation, they cut
+        grid edges, weaken the bonds of the phyxel pairs they pass between and refit the
+        model. ``surface()`` shows the result, and the next ``step`` reports the surface as
+        changed. Triangles outside the tissue or of zero area change nothing.
 
-        This is the path the blade's sweep takes. Grid edges crossed inside the tissue
-        become cut; ``surface()`` shows the result, and the next ``step`` reports the surface
-        as changed. Triangles outside the tissue or of zero area change nothing.
+        Returns:
+            the ``cut``, ``occlusion``, ``pieces`` and their ``timings`` of a frame.
 
         Raises:
             ValueError: not (K, 3, 3) or non-finite.
@@ -256,16 +345,27 @@ class Simulation:
         tri = np.asarray(triangles, dtype=np.float64)
         if tri.ndim != 3 or tri.shape[1:] != (3, 3):
             raise ValueError(f"cut triangles must have shape (K, 3, 3), got {tri.shape}")
-        stats = self.body.cut(tri)  # placed in rest space (see the module docstring)
-        if stats.new_edges:
+        if not np.isfinite(tri).all():
+            raise ValueError("cut triangles contain non-finite coordinates")
+        stats = FrameStats()
+        t0 = time.perf_counter()
+        rest = self._to_rest(tri)
+        stats.cut = self.body.cut(rest)
+        stats.timings["cut"] = time.perf_counter() - t0
+        if stats.cut.new_edges:
             self._surface_dirty = True
-            self._coupling = None  # the surface's node set changed
+        if len(rest):
+            self._weaken_bonds(rest, stats)
         return stats
 
     def reset(self) -> None:
         """Back to the uncut rest shape at time 0, with no queued poses."""
         self.body.reset()
         self.substepper.reset()
+        self.occlusion.reset()
+        self.model.pair_weights.fill_(1.0)
+        self.model.update_mls()
+        self.solver.pieces.reset()
         self._restart()
 
     def _restart(self) -> None:
@@ -275,6 +375,9 @@ class Simulation:
         self.tool_pose: ToolPose | None = None
         self._surface_dirty = True
         self._coupling: NodeCoupling | None = None
+        self._cuts: list[np.ndarray] = []  # rest-space cut triangles, per cut
+        self._blade_rest: np.ndarray | None = None  # the last sweep's end, rest space
+        self._cut_mesh = None
         self._reported: np.ndarray | None = None
         self._wrench = (np.zeros(3), np.zeros(3))
 

@@ -5,8 +5,9 @@ orientation holds the blade vertical, tip down. Every trajectory starts and ends
 tissue so that a cut has an entry and an exit.
 
 - ``incision``: a straight cut across the top (along y, through the centre), ``depth`` deep.
-- ``circle``: plunge, one turn of a vertical blade around a circle, lift: cuts a cylinder
-  out of the block (the paper's Fig. 9) when the blade is longer than the block is thick.
+- ``circle``: plunge beside a circle, cut in to it, a turn (and 5 % more, across the cut
+  in) of a vertical blade around it, lift: cuts a cylinder out of the block (the paper's
+  Fig. 9) when the blade is longer than the block is thick.
 - ``random``: a seeded smooth random path over the top, dipping up to ``depth``.
 """
 
@@ -21,6 +22,7 @@ __all__ = ["Trajectory", "make_trajectory", "TRAJECTORIES"]
 
 TRAJECTORIES = ("incision", "circle", "random")
 _MARGIN = 0.005  # [m] start and end this far outside the tissue
+_CIRCLE_OVERLAP = 0.05  # of a turn: the circle's end passes its start, as a surgeon's would
 
 
 @dataclass(frozen=True)
@@ -83,20 +85,19 @@ def make_trajectory(name: str, bounds: np.ndarray, *, speed: float = 0.02,
         return Trajectory(name, duration, pose)
 
     if name == "circle":
+        # plunge beside the circle (the plunge pushes the tissue), cut in to the circle and
+        # a little past it, go round once and 5 % more, across the cut in: a closed cut
         radius = 0.3 * min(hi[0] - lo[0], hi[1] - lo[1])
-        z_cut, z_out = lo[2] - 0.002, top + _MARGIN
-        t_plunge = (z_out - z_cut) / speed
-        t_turn = 2 * np.pi * radius / speed
-
-        def circle(t):
-            phase = np.clip((t - t_plunge) / t_turn, 0.0, 1.0) * 2 * np.pi
-            z = np.where(t < t_plunge, z_out - speed * t,
-                         np.where(t < t_plunge + t_turn, z_cut,
-                                  z_cut + speed * (t - t_plunge - t_turn)))
-            pos = np.stack([c[0] + radius * np.cos(phase), c[1] + radius * np.sin(phase), z], 1)
-            return pos, _yaw_quat(phase + np.pi / 2)
-
-        return Trajectory(name, 2 * t_plunge + t_turn, circle)
+        z_cut, z_out = lo[2] - 3 * _MARGIN, top + _MARGIN  # below a sagging bottom
+        r_plunge = radius + 2 * _MARGIN
+        phase = np.linspace(0.0, 2 * np.pi * (1 + _CIRCLE_OVERLAP), 257)
+        arc = np.stack([radius * np.cos(phase), radius * np.sin(phase),
+                        np.full(len(phase), z_cut)], 1)
+        path = np.concatenate([
+            [[r_plunge, 0.0, z_out], [r_plunge, 0.0, z_cut], [radius - 0.4 * _MARGIN, 0.0, z_cut]],
+            arc, [[arc[-1, 0], arc[-1, 1], z_out]]]) + [c[0], c[1], 0.0]
+        duration, pose = _polyline(path, speed)
+        return Trajectory(name, duration, pose)
 
     # random: sums of sinusoids, bounded to the inner 80% of the top face
     rng = np.random.default_rng(seed)

@@ -93,7 +93,7 @@ def test_cut_changes_the_surface_and_reset_undoes_it(sim):
     sim.step(1 / 60)
     before = len(sim.surface()[1])
     stats = sim.cut(plane_triangles([0.0, 0.0, 0.0], [1.0, 0.2, 0.1], 0.1))
-    assert stats.new_edges > 0 and len(sim.surface()[1]) > before
+    assert stats.cut.new_edges > 0 and len(sim.surface()[1]) > before
     assert sim.step(1 / 60).surface_changed
     mesh = trimesh.Trimesh(*sim.surface(), process=False)
     assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 2
@@ -137,14 +137,14 @@ def test_tool_pressed_on_the_top_dents_it_and_feels_the_push(sim):
     def top_under_tool(with_tool):
         sim.reset()
         top = sim.scene.bounds[1, 2]
-        horizontal = [0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5)]  # the blade lies along x
+        # the blade upright, pressed tip first (along its axis it pushes; sideways it cuts)
         for k in range(25):
             if with_tool:
-                sim.push_tool_pose(k / 60, [-0.012, 0.0, top + 0.004 - 0.0004 * k], horizontal)
+                sim.push_tool_pose(k / 60, [0.0, 0.0, top + 0.004 - 0.0004 * k], [0, 0, 0, 1])
             stats = sim.step(1 / 60)
         v, _ = sim.surface()
         rest = sim.body.rest_surface.vertices
-        under = (np.abs(rest[:, 1]) < 0.003) & (np.abs(rest[:, 0]) < 0.008) & (
+        under = (np.abs(rest[:, 1]) < 0.003) & (np.abs(rest[:, 0]) < 0.003) & (
             rest[:, 2] > top - 1e-6)
         return stats, (v[under, 2] - rest[under, 2]).mean()
 

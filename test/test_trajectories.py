@@ -38,15 +38,20 @@ def test_incision_is_straight_at_depth_and_constant_speed():
     assert traj.duration == pytest.approx((0.040 + 0.010) / 0.02)
 
 
-def test_circle_plunges_below_the_block_and_turns_once():
+def test_circle_plunges_beside_the_circle_and_closes_it():
     traj = make_trajectory("circle", BOUNDS, speed=0.02)
-    t, pos, _ = _samples(traj, 20001)
+    t, pos, _ = _samples(traj, 40001)
     low = pos[:, 2] < BOUNDS[0, 2]
     assert low.any()  # the blade tip goes through the bottom: a through-cut
+    radius = 0.3 * 0.040
     r = np.linalg.norm(pos[low, :2], axis=1)
-    np.testing.assert_allclose(r, 0.3 * 0.040, rtol=1e-9)
-    angle = np.unwrap(np.arctan2(pos[low, 1], pos[low, 0]))
-    assert angle[-1] - angle[0] == pytest.approx(2 * np.pi, abs=1e-3)
+    on_circle = np.abs(r - radius) < 2e-6  # the arc's chords sag 1 um
+    angle = np.unwrap(np.arctan2(pos[low, 1][on_circle], pos[low, 0][on_circle]))
+    assert angle[-1] - angle[0] == pytest.approx(2 * np.pi * 1.05, abs=1e-2)  # past its start
+    # the plunge is outside the circle and the cut in reaches inside it, across the closing arc
+    assert r[0] > radius + 0.005 and r.min() < radius - 0.001
+    speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) / np.diff(t)
+    assert np.median(speed) == pytest.approx(0.02) and speed.max() < 0.02 * (1 + 1e-6)
 
 
 def test_random_is_seeded_smooth_and_within_depth():

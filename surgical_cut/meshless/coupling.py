@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from ..occlusion.kernels import hide_node_phyxels
 from .kernels import compute_node_weights, interpolate_node_displacements
 from .model import SUPPORT_MAX_SPACINGS, SUPPORT_SCALE, Model, State, find_neighbourhoods
 from .solver import Solver
@@ -22,13 +23,16 @@ class NodeCoupling:
     Args:
         model: the phyxels.
         points: rest positions [m] (P, 3) (grid nodes of the surface, or probes).
+        cuts: BVH of every cut triangle so far (rest space), or None: a point follows only
+            the phyxels it sees past them (§7; a point that would see none keeps them all
+            and is counted in ``blind``).
 
-    Attributes: ``weights`` (E,) float per point-phyxel pair, on the device — the kernel
-    weight, to be scaled down where a cut hides the phyxel from the point; ``offsets``
-    (P+1,) and ``phyxels`` (E,) int32 the CSR of pairs.
+    Attributes: ``weights`` (E,) float per point-phyxel pair, on the device: the kernel
+    weight, 0 where a cut hides the phyxel from the point; ``offsets`` (P+1,) and
+    ``phyxels`` (E,) int32 the CSR of pairs.
     """
 
-    def __init__(self, model: Model, points: np.ndarray):
+    def __init__(self, model: Model, points: np.ndarray, cuts: wp.Mesh | None = None):
         self.model = model
         d = model.device
         self.points = wp.array(np.asarray(points, np.float64).reshape(-1, 3), dtype=wp.vec3,
@@ -44,6 +48,13 @@ class NodeCoupling:
             wp.launch(compute_node_weights, dim=self.count,
                       inputs=[self.points, model.rest, hood.radii, self.offsets, self.phyxels],
                       outputs=[self.weights], device=d)
+        self.blind = 0
+        if cuts is not None and self.count:
+            blind = wp.zeros(1, dtype=wp.int32, device=d)
+            wp.launch(hide_node_phyxels, dim=self.count,
+                      inputs=[cuts.id, self.points, model.rest, self.offsets, self.phyxels],
+                      outputs=[self.weights, blind], device=d)
+            self.blind = int(blind.numpy()[0])
         self.u = wp.zeros(self.count, dtype=wp.vec3, device=d)
         self.grad = wp.zeros(self.count, dtype=wp.mat33, device=d)
         self._phyxel_grad = wp.zeros(model.count, dtype=wp.mat33, device=d)

@@ -183,9 +183,13 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
                          degree: wp.array(dtype=wp.int32), stride: int,
                          neighbours: wp.array(dtype=wp.int32),
                          pair_weights: wp.array(dtype=float), rank_tolerance: float,
+                         volume: wp.array(dtype=float), full_neighbours: float,
+                         rows: wp.array(dtype=wp.int32),
                          d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
                          c: wp.array(dtype=float), c_moment: wp.array(dtype=wp.mat33),
-                         c_sum: wp.array(dtype=wp.vec3), basis: wp.array(dtype=wp.int32)):
+                         c_sum: wp.array(dtype=wp.vec3), basis: wp.array(dtype=wp.int32),
+                         elastic_volume: wp.array(dtype=float), stiffness: wp.array(dtype=float),
+                         stiffness_cap: float, rest_stiffness: wp.array(dtype=float)):
     """Gradient weights d_ij [1/m] per neighbour, their sum per phyxel, the stabilisation
     weights c_ij = w_ij / tr(A_i) [1/m^2] and their rest moments per phyxel,
     ``c_moment = sum_j c_ij x_ij x_ij^T`` [-] and ``c_sum = sum_j c_ij x_ij`` [1/m].
@@ -198,8 +202,21 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
     linear fit of eq. 4, d_ij = A^+ x_ij w_ij, and where even A_i is not of full rank (e.g.
     one-phyxel sheet) its eigen pseudo-inverse drops the missing directions
     (``basis[i] = 2``). A phyxel without weighted neighbours has no gradient (``basis[i] = 2``).
+
+    Only rows flagged in ``rows`` are recomputed (all when it is empty). A phyxel whose
+    neighbours' pair weights sum to less than ``full = min(full_neighbours, degree)`` carries
+    its energy on ``elastic_volume = volume * sum / full`` [m^3]: MLS normalises the weights, so
+    without this a phyxel that a cut left a thread of weak bonds would still pull on them
+    with its whole volume's stiffness. And a refitted row may not be stiffer than most rows
+    of the uncut body: ``stiffness = (sum_j |d_ij| + |sum_j d_ij|)^2`` [1/m^2] bounds the
+    largest eigenvalue of a row's stiffness per unit volume (a fit from a few one-sided
+    neighbours extrapolates, its d_ij grow); where it exceeds both ``stiffness_cap`` and
+    the row's own ``rest_stiffness`` (when given), the elastic volume shrinks by the ratio.
     """
     i = wp.tid()
+    if rows.shape[0] > 0:
+        if rows[i] == 0:
+            return
     x = rest[i]
     h = radii[i]
     a = wp.mat33(0.0)
@@ -260,6 +277,8 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
     else:
         basis[i] = 0
     trace = wp.trace(a)
+    present = float(0.0)
+    spread = float(0.0)
     total = wp.vec3(0.0)
     cs = wp.vec3(0.0)
     for slot in range(degree[i]):
@@ -272,6 +291,8 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
             dk = wp.vec3(wp.float64(w / h) * (wp.transpose(z) * q))
         d[k] = dk
         total += dk
+        spread += wp.length(dk)
+        present += pair_weights[k]
         c[k] = 0.0
         if trace > 0.0:
             c[k] = w / trace
@@ -281,6 +302,17 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
     c_moment[i] = wp.mat33(0.0)
     if trace > 0.0:
         c_moment[i] = a / trace
+    full = wp.min(full_neighbours, float(degree[i]))
+    scale = float(1.0)
+    if present < full:
+        scale = present / full
+    stiff = (spread + wp.length(total)) * (spread + wp.length(total))
+    stiffness[i] = stiff
+    if rest_stiffness.shape[0] > 0:
+        cap = wp.max(stiffness_cap, rest_stiffness[i])
+        if stiff > cap:
+            scale *= cap / stiff
+    elastic_volume[i] = volume[i] * scale
 
 
 @wp.kernel
@@ -486,3 +518,39 @@ def compute_node_weights(node_rest: wp.array(dtype=wp.vec3), rest: wp.array(dtyp
     n = wp.tid()
     for k in range(offsets[n], offsets[n + 1]):
         weights[k] = compute_kernel_weight(wp.length(rest[phyxels[k]] - node_rest[n]), radii[n])
+
+
+@wp.kernel
+def compute_row_spread(base: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32),
+                       stride: int, d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
+                       volume: wp.array(dtype=float), spread: wp.array(dtype=float)):
+    """vol_i (sum_j |d_ij| + |sum_j d_ij|) [m^2]: the absolute row sum of phyxel i's gradient
+    operator, times its elastic volume."""
+    i = wp.tid()
+    total = wp.length(d_sum[i])
+    for s in range(degree[i]):
+        total += wp.length(d[base[i] + s * stride])
+    spread[i] = volume[i] * total
+
+
+@wp.kernel
+def compute_stiffness_bound(d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
+                            mass: wp.array(dtype=float), fixed: wp.array(dtype=wp.int32),
+                            rev_base: wp.array(dtype=wp.int32),
+                            rev_degree: wp.array(dtype=wp.int32), stride: int,
+                            rev_edge: wp.array(dtype=wp.int32),
+                            slot_owner: wp.array(dtype=wp.int32),
+                            spread: wp.array(dtype=float), volume: wp.array(dtype=float),
+                            bound: wp.array(dtype=float)):
+    """Gershgorin bound of phyxel j's row of M^-1 K per unit elastic modulus [1/(kg m)... as
+    a ratio only]: (1/m_j) sum over the rows i that involve j of |coefficient of j in D_i|
+    times row i's spread. Its maximum over the body bounds omega_max^2 up to the modulus."""
+    j = wp.tid()
+    if fixed[j] != 0:
+        bound[j] = 0.0
+        return
+    total = wp.length(d_sum[j]) * spread[j]
+    for s in range(rev_degree[j]):
+        k = rev_edge[rev_base[j] + s * stride]
+        total += wp.length(d[k]) * spread[slot_owner[k]]
+    bound[j] = total / mass[j]

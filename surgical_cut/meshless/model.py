@@ -30,6 +30,13 @@ STABILISATION = 0.5
 EDGE_STRIDE = 32
 #: Eigenvalues of A_i below this fraction of its largest are not inverted (regularised).
 RANK_TOLERANCE = 1e-3
+#: A refitted row may be as stiff as this percentile of the uncut rows (natural faces and
+#: edges included, which the measured substep already allows for) or as itself uncut.
+STIFFNESS_PERCENTILE = 90
+#: A phyxel carries its whole volume's stiffness while its pair weights sum to at least this
+#: many (or its uncut neighbour count, if smaller; a lattice corner has about 10, a face
+#: phyxel 16); below, its elastic volume shrinks in proportion (``compute_mls_matrices``).
+FULL_NEIGHBOURS = 6.0
 
 
 @dataclass
@@ -105,10 +112,13 @@ class State:
 class Model:
     """Static description of the meshless body on one device.
 
-    Arrays (device): ``rest`` [m] (N,) vec3, ``mass`` [kg], ``volume`` [m^3] and ``radii``
-    (support h_i) [m] (N,) float, ``fixed`` (N,) int32. Neighbour rows in sliced layout
-    (``kernels.py``): ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``; per edge slot
-    (S,) ``neighbours`` int32, ``pair_weights`` float (1 = fully visible), ``d`` vec3 [1/m]
+    Arrays (device): ``rest`` [m] (N,) vec3, ``mass`` [kg], ``volume`` [m^3], the
+    ``elastic_volume`` [m^3] its energy is integrated over (less than ``volume`` where cuts
+    left a phyxel few bonds, or a fit stiffer than any of the uncut body's: ``stiffness`` and
+    ``stiffness_cap``, see ``compute_mls_matrices``) and ``radii`` (support h_i) [m] (N,)
+    float, ``fixed`` (N,) int32. Neighbour rows in sliced layout (``kernels.py``):
+    ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``; per edge slot (S,)
+    ``neighbours`` and ``slot_owner`` (the phyxel whose row it is) int32, ``pair_weights`` float (1 = fully visible), ``d`` vec3 [1/m]
     and stabilisation weights ``c`` [1/m^2], with ``d_sum`` (N,) vec3 and the rest moments
     ``c_moment`` (N,) mat33 and ``c_sum`` (N,) vec3 of ``c``. Reverse rows (the
     edge slots of the rows that list each phyxel) ``rev_base``, ``rev_degree`` (N,) and
@@ -117,7 +127,8 @@ class Model:
 
     Counts (host): ``linear_fallback`` phyxels whose gradient is the linear fit of eq. 4 (too
     few neighbours for the quadratic one), ``regularised`` those whose A_i was not of full rank
-    either (pseudo-inverse), ``few_neighbours`` those with 3 or fewer neighbours.
+    either (pseudo-inverse), ``few_neighbours`` those with 3 or fewer neighbours,
+    ``softened`` those whose elastic volume is below their volume.
     """
 
     def __init__(self, samples: PhyxelSamples, material: Material, spacing: float,
@@ -165,6 +176,9 @@ class Model:
         size = max(self.edge_slots, 1)
         neighbours = np.zeros(size, np.int32)
         neighbours[slots] = targets
+        owner = np.zeros(size, np.int32)
+        owner[slots] = np.repeat(np.arange(n, dtype=np.int32), hood.counts)
+        self.slot_owner = wp.array(owner, dtype=wp.int32, device=device)
         self.edge_base = wp.array(base, dtype=wp.int32, device=device)
         self.degree = wp.array(hood.counts.astype(np.int32), dtype=wp.int32, device=device)
         self.neighbours = wp.array(neighbours, dtype=wp.int32, device=device)
@@ -175,8 +189,15 @@ class Model:
         self.c_moment = wp.zeros(n, dtype=wp.mat33, device=device)
         self.c_sum = wp.zeros(n, dtype=wp.vec3, device=device)
         self._basis = wp.zeros(n, dtype=wp.int32, device=device)
+        self.elastic_volume = wp.clone(self.volume)
+        self.stiffness = wp.zeros(n, dtype=float, device=device)
+        self.stiffness_cap = 0.0
+        self._rest_stiffness = wp.zeros(0, dtype=float, device=device)
         self._reverse(targets, slots)
         self.update_mls()
+        self._rest_stiffness = wp.clone(self.stiffness)
+        self.stiffness_cap = (float(np.percentile(self.stiffness.numpy(), STIFFNESS_PERCENTILE))
+                              if n else 0.0)
 
     def _reverse(self, targets: np.ndarray, slots: np.ndarray) -> None:
         """Reverse rows: for each phyxel j, the edge slots of the rows that list j, in row
@@ -200,18 +221,22 @@ class Model:
         by_edge = np.asarray(values)[self._slots]
         return [by_edge[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
-    def update_mls(self) -> None:
-        """Recomputes A_i^-1 and ``d`` from ``pair_weights`` (after a cut changed them)."""
+    def update_mls(self, rows: wp.array | None = None) -> None:
+        """Recomputes A_i^-1, ``d``, ``c`` and ``elastic_volume`` from ``pair_weights`` (after
+        a cut changed them), for the rows flagged in ``rows`` (N,) int32, or all."""
         if self.count:
+            flags = wp.zeros(0, dtype=wp.int32, device=self.device) if rows is None else rows
             wp.launch(compute_mls_matrices, dim=self.count,
                       inputs=[self.rest, self.radii, self.edge_base, self.degree,
                               self.edge_stride, self.neighbours, self.pair_weights,
-                              RANK_TOLERANCE],
+                              RANK_TOLERANCE, self.volume, FULL_NEIGHBOURS, flags],
                       outputs=[self.d, self.d_sum, self.c, self.c_moment, self.c_sum,
-                               self._basis], device=self.device)
+                               self._basis, self.elastic_volume, self.stiffness,
+                               self.stiffness_cap, self._rest_stiffness], device=self.device)
         basis = self._basis.numpy()
         self.linear_fallback = int((basis == 1).sum())
         self.regularised = int((basis == 2).sum())
+        self.softened = int((self.elastic_volume.numpy() < self.volume.numpy()).sum())
 
     def state(self) -> State:
         """A state at rest: x = rest, v = 0, no plastic strain."""

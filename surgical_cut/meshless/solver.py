@@ -21,8 +21,10 @@ import numpy as np
 import warp as wp
 
 from .kernels import (compute_displacement_gradients, compute_phyxel_forces,
-                      compute_strain_energy, integrate_phyxels)
+                      compute_row_spread, compute_stiffness_bound, compute_strain_energy,
+                      integrate_phyxels)
 from .model import Model, State
+from .pieces import Pieces
 
 __all__ = ["Control", "Solver", "Substepper", "SubstepStats", "SAFETY", "MAX_SUBSTEPS"]
 
@@ -57,7 +59,8 @@ class Control:
 
 class Solver:
     """Symplectic Euler with Müller 2004 MLS forces, gravity, mass-proportional damping
-    [1/s], the fixed phyxels and tool contact.
+    [1/s], the fixed phyxels, tool contact and the rigid motion of small cut-off ``pieces``
+    (``Pieces.update`` after a cut changes the bonds).
 
     Args:
         model: the body.
@@ -76,15 +79,46 @@ class Solver:
         self.counters = wp.zeros(4, dtype=wp.int32, device=d)
         #: tissue-on-tool impulse since ``reset_counters``: (force [N s], torque [N m s])
         self.wrench = wp.zeros(2, dtype=wp.vec3, device=d)
+        self.pieces = Pieces(model)
         self._stable_dt: float | None = None
 
     @property
     def stable_dt(self) -> float:
-        """Largest substep [s] the stability rule allows: SAFETY * 2 / omega_max."""
+        """Largest substep [s] the stability rule allows: SAFETY * 2 / omega_max, omega_max
+        measured at rest and raised with the stiffness bound after cuts (``refresh``)."""
         if self._stable_dt is None:
             omega = self.max_frequency()
-            self._stable_dt = SAFETY * 2.0 / omega if omega > 0 else math.inf
+            self._rest_dt = SAFETY * 2.0 / omega if omega > 0 else math.inf
+            self._rest_bound = self.stiffness_bound()
+            self._stable_dt = self._rest_dt
         return self._stable_dt
+
+    def refresh(self) -> float:
+        """After the model's rows changed (a cut): the substep shrinks by the square root of
+        the growth of the Gershgorin stiffness bound over its value at rest (cuts can make
+        one-sided fits stiffer than any row of the uncut body), never grows past the rest
+        one. Returns the new ``stable_dt`` [s]."""
+        rest_dt = self.stable_dt and self._rest_dt
+        bound = self.stiffness_bound()
+        scale = math.sqrt(self._rest_bound / bound) if bound > self._rest_bound else 1.0
+        self._stable_dt = rest_dt * scale
+        return self._stable_dt
+
+    def stiffness_bound(self) -> float:
+        """Largest Gershgorin bound of the rows of M^-1 K per unit modulus (a ratio only)."""
+        m = self.model
+        if m.count == 0:
+            return 0.0
+        spread = wp.zeros(m.count, dtype=float, device=m.device)
+        bound = wp.zeros(m.count, dtype=float, device=m.device)
+        wp.launch(compute_row_spread, dim=m.count,
+                  inputs=[m.edge_base, m.degree, m.edge_stride, m.d, m.d_sum, m.elastic_volume],
+                  outputs=[spread], device=m.device)
+        wp.launch(compute_stiffness_bound, dim=m.count,
+                  inputs=[m.d, m.d_sum, m.mass, m.fixed, m.rev_base, m.rev_degree,
+                          m.edge_stride, m.rev_edge, m.slot_owner, spread, m.elastic_volume],
+                  outputs=[bound], device=m.device)
+        return float(bound.numpy().max())
 
     def max_frequency(self, iterations: int = 50, seed: int = 0) -> float:
         """Highest angular frequency omega_max [rad/s] of the body linearised at rest, by
@@ -131,7 +165,7 @@ class Solver:
         yld, creep, cap = m.plastic_numbers
         wp.launch(compute_phyxel_forces, dim=m.count,
                   inputs=[m.rest, state_in.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
-                          m.d, m.d_sum, m.c, m.c_moment, m.c_sum, m.volume, m.lam_stvk, m.mu,
+                          m.d, m.d_sum, m.c, m.c_moment, m.c_sum, m.elastic_volume, m.lam_stvk, m.mu,
                           m.kv, m.ks, yld, creep, cap, dt,
                           state_in.plastic],
                   outputs=[state_out.plastic, self.own_force, self.pair_force, self.counters],
@@ -143,6 +177,7 @@ class Solver:
                           self.damping, dt, SPEED_LIMIT_SPACINGS * m.spacing / dt,
                           control.tool, control.radius, alpha],
                   outputs=[state_out.x, state_out.v, self.wrench, self.counters], device=d)
+        self.pieces.project(state_out, dt)
 
     def gradients(self, state: State, out: wp.array | None = None) -> wp.array:
         """Displacement gradients D_i [-] (N,) mat33 of ``state``."""
@@ -163,7 +198,7 @@ class Solver:
         if m.count:
             wp.launch(compute_strain_energy, dim=m.count,
                       inputs=[m.rest, state.x, m.edge_base, m.degree, m.edge_stride,
-                              m.neighbours, m.d, m.c, m.volume,
+                              m.neighbours, m.d, m.c, m.elastic_volume,
                               m.lam_stvk, m.mu, m.kv, m.ks],
                       outputs=[e], device=m.device)
         mass = m.mass.numpy().astype(np.float64)
@@ -196,10 +231,10 @@ class SubstepStats:
 class Substepper:
     """Runs frames of substeps on one pair of states; ``state`` is the current one.
 
-    On CUDA the frame's launches are captured once per substep count as a CUDA graph and
-    replayed (unless ``use_graphs`` is off); on CPU they are launched one by one. Either way
-    the tool capsule is read from ``control.tool`` on the device, so a frame copies only the
-    pose in.
+    On CUDA the frame's launches are captured once per substep count (and set of rigid
+    pieces) as a CUDA graph and replayed (unless ``use_graphs`` is off); on CPU they are
+    launched one by one. Either way the tool capsule is read from ``control.tool`` on the
+    device, so a frame copies only the pose in.
     """
 
     def __init__(self, solver: Solver, max_substeps: int = MAX_SUBSTEPS,
@@ -210,7 +245,7 @@ class Substepper:
         self.state = solver.model.state()
         self._spare = solver.model.state()
         # None until a first frame has run uncaptured (kernels must be loaded before capture)
-        self._graphs: dict[tuple[int, float, float], object] | None = None
+        self._graphs: dict[tuple[int, float, float, int], object] | None = None
 
     def reset(self) -> None:
         """Back to rest, zero velocity and plastic strain."""
@@ -226,7 +261,7 @@ class Substepper:
             n, dt = self.max_substeps, stable
         device = wp.get_device(solver.model.device)
         if device.is_cuda and self.use_graphs and self._graphs is not None:
-            key = (n, dt, control.radius)
+            key = (n, dt, control.radius, solver.pieces.version)
             graph = self._graphs.get(key)
             if graph is None:
                 with wp.ScopedCapture(device=device) as capture:

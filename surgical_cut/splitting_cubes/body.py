@@ -25,7 +25,8 @@ _PAD = 2  # cells of empty grid around the body
 # Cut triangles are moved by this tiny offset [cells] before they meet the grid: a symbolic
 # perturbation, so a cut exactly through nodes, along edges or on a grid plane falls on one
 # definite side of them (its direction is in no grid plane or common cut plane).
-_NUDGE = 1e-5 * np.array([1.0, np.sqrt(2.0), np.sqrt(3.0)]) / np.sqrt(6.0)
+NUDGE_DIRECTION = np.array([1.0, np.sqrt(2.0), np.sqrt(3.0)]) / np.sqrt(6.0)
+_NUDGE = 1e-5 * NUDGE_DIRECTION
 
 
 @dataclass
@@ -54,6 +55,8 @@ class SplittingCubes:
                  device: str = "cpu", alpha: float = DEFAULT_ALPHA):
         self.device = device
         self.alpha = alpha
+        #: the unit direction cut triangles are perturbed along (a symbolic perturbation)
+        self.nudge_direction = NUDGE_DIRECTION
         v = np.asarray(vertices, np.float64)
         lo, hi = v.min(axis=0), v.max(axis=0)
         # half a cell off the bounds: the faces of an aligned box fall mid-edge

@@ -1,0 +1,223 @@
+"""Pieces of the body after cuts, and the rigid motion of those too small to be elastic.
+
+The paper (§9) warns that phyxels a cut isolates make a meshless body unstable: with one,
+two or three neighbours left, a phyxel's moment matrix cannot carry a deformation
+gradient. ``Pieces.update`` labels the connected pieces of the bond graph (pairs with
+weight > 0) on the device; a piece of at most ``RIGID_PHYXELS`` phyxels that nothing holds
+moves as one rigid body: after each substep its phyxels are put where the best rotation
+and translation of their rest shape takes them (shape matching, Müller et al. 2005), with
+velocities to match. Larger pieces stay elastic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .model import Model, State
+
+__all__ = ["Pieces", "PieceStats", "RIGID_PHYXELS"]
+
+wp.set_module_options({"enable_backward": False})
+
+#: Pieces of at most this many phyxels move rigidly (an elastic piece needs neighbours
+#: enough for a gradient: four not in a plane, more for the quadratic fit).
+RIGID_PHYXELS = 8
+
+
+@dataclass
+class PieceStats:
+    """After an ``update``: ``pieces`` connected pieces, ``rigid_pieces`` of them moved
+    rigidly, holding ``rigid_phyxels``."""
+
+    pieces: int = 1
+    rigid_pieces: int = 0
+    rigid_phyxels: int = 0
+
+
+@wp.kernel
+def spread_piece_labels(base: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32),
+                        stride: int, neighbours: wp.array(dtype=wp.int32),
+                        pair_weights: wp.array(dtype=float), labels: wp.array(dtype=wp.int32),
+                        changed: wp.array(dtype=wp.int32)):
+    """One round of min-label spreading over bonds, both ways, plus a pointer jump; at the
+    fixed point each phyxel holds the smallest index of its piece."""
+    i = wp.tid()
+    own = labels[i]
+    best = wp.min(own, labels[own])
+    for s in range(degree[i]):
+        k = base[i] + s * stride
+        if pair_weights[k] > 0.0:
+            j = neighbours[k]
+            best = wp.min(best, labels[j])
+            if wp.atomic_min(labels, j, best) > best:
+                changed[0] = 1
+    if wp.atomic_min(labels, i, best) > best:
+        changed[0] = 1
+
+
+@wp.kernel
+def sum_piece_momenta(piece: wp.array(dtype=wp.int32), mass: wp.array(dtype=float),
+                      x: wp.array(dtype=wp.vec3), weighted: wp.array(dtype=wp.vec3)):
+    j = wp.tid()
+    p = piece[j]
+    if p >= 0:
+        wp.atomic_add(weighted, p, mass[j] * x[j])
+
+
+@wp.kernel
+def sum_piece_moments(piece: wp.array(dtype=wp.int32), mass: wp.array(dtype=float),
+                      x: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec3),
+                      weighted: wp.array(dtype=wp.vec3), piece_mass: wp.array(dtype=float),
+                      rest_centre: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.mat33)):
+    """A_pq = sum m (x - c)(x0 - c0)^T per piece [kg m^2]."""
+    j = wp.tid()
+    p = piece[j]
+    if p >= 0:
+        c = weighted[p] / piece_mass[p]
+        wp.atomic_add(moment, p, mass[j] * wp.outer(x[j] - c, rest[j] - rest_centre[p]))
+
+
+@wp.kernel
+def fit_piece_rotations(moment: wp.array(dtype=wp.mat33), rotation: wp.array(dtype=wp.mat33)):
+    """The rotation of each piece: the orthogonal factor of A_pq (det +1). A flat or
+    straight piece leaves A_pq rank-deficient, its rotation about the missing axes free:
+    a touch of the last rotation fills them in, so it keeps the one it had."""
+    p = wp.tid()
+    u = wp.mat33()
+    sigma = wp.vec3()
+    v = wp.mat33()
+    a = moment[p]
+    size = wp.trace(a)
+    if size <= 0.0:  # one phyxel: nothing to turn
+        return
+    # scaled to order one: svd3's tolerances are absolute, and A_pq is ~1e-7 kg m^2
+    wp.svd3(a / size + 1.0e-3 * rotation[p], u, sigma, v)
+    r = u * wp.transpose(v)
+    if wp.determinant(r) < 0.0:  # flip the axis of the smallest singular value
+        flip = wp.identity(n=3, dtype=float)
+        flip[2, 2] = -1.0
+        r = u * flip * wp.transpose(v)
+    rotation[p] = r
+
+
+@wp.kernel
+def place_rigid_phyxels(piece: wp.array(dtype=wp.int32), rest: wp.array(dtype=wp.vec3),
+                        weighted: wp.array(dtype=wp.vec3), piece_mass: wp.array(dtype=float),
+                        rest_centre: wp.array(dtype=wp.vec3),
+                        rotation: wp.array(dtype=wp.mat33), dt: float,
+                        x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)):
+    j = wp.tid()
+    p = piece[j]
+    if p >= 0:
+        goal = weighted[p] / piece_mass[p] + rotation[p] * (rest[j] - rest_centre[p])
+        v[j] = v[j] + (goal - x[j]) / dt
+        x[j] = goal
+
+
+class Pieces:
+    """The pieces of one model and the rigid ones' motion.
+
+    ``piece`` (N,) int32 on the device: the rigid piece of each phyxel, -1 for elastic ones.
+    ``version`` changes whenever the set of rigid pieces does (a captured frame must be
+    captured again).
+    """
+
+    def __init__(self, model: Model):
+        self.model = model
+        d = model.device
+        n = max(model.count, 1)
+        self.labels = wp.zeros(n, dtype=wp.int32, device=d)
+        self.piece = wp.full(n, -1, dtype=wp.int32, device=d)
+        self._changed = wp.zeros(1, dtype=wp.int32, device=d)
+        self._piece_mass = wp.zeros(0, dtype=float, device=d)
+        self._rest_centre = wp.zeros(0, dtype=wp.vec3, device=d)
+        self._weighted = wp.zeros(0, dtype=wp.vec3, device=d)
+        self._moment = wp.zeros(0, dtype=wp.mat33, device=d)
+        self._rotation = wp.zeros(0, dtype=wp.mat33, device=d)
+        self.rigid_count = 0
+        self.version = 0
+        self.stats = PieceStats(pieces=1 if model.count else 0)
+
+    def reset(self) -> None:
+        """One piece again, nothing rigid."""
+        self.piece.fill_(-1)
+        if self.rigid_count:
+            self.version += 1
+        self.rigid_count = 0
+        self.stats = PieceStats(pieces=1 if self.model.count else 0)
+
+    def update(self) -> PieceStats:
+        """Labels the pieces of the current bonds and picks the rigid ones."""
+        m = self.model
+        if m.count == 0:
+            return self.stats
+        self.labels.assign(np.arange(m.count, dtype=np.int32))
+        changed = 1
+        while changed:  # a few rounds per check: the jumps halve the distances
+            self._changed.zero_()
+            for _ in range(4):
+                wp.launch(spread_piece_labels, dim=m.count,
+                          inputs=[m.edge_base, m.degree, m.edge_stride, m.neighbours,
+                                  m.pair_weights],
+                          outputs=[self.labels, self._changed], device=m.device)
+            changed = int(self._changed.numpy()[0])
+        labels = self.labels.numpy()
+        roots, inverse, sizes = np.unique(labels, return_inverse=True, return_counts=True)
+        held = np.zeros(len(roots), bool)
+        held[inverse[m.fixed.numpy() != 0]] = True
+        rigid = (sizes <= RIGID_PHYXELS) & ~held
+        rigid_index = np.full(len(roots), -1, np.int32)
+        rigid_index[rigid] = np.arange(int(rigid.sum()), dtype=np.int32)
+        piece = rigid_index[inverse]
+        count = int(rigid.sum())
+        self._set_rigid(piece, count)
+        self.stats = PieceStats(len(roots), count, int(sizes[rigid].sum()))
+        return self.stats
+
+    def _set_rigid(self, piece: np.ndarray, count: int) -> None:
+        m = self.model
+        d = m.device
+        old = self.piece.numpy()[:m.count]
+        if count == self.rigid_count and np.array_equal(old, piece):
+            return
+        self.piece.assign(piece)
+        self.rigid_count = count
+        self.version += 1
+        if count == 0:
+            return
+        mass = m.mass.numpy().astype(np.float64)
+        rest = m.rest.numpy().astype(np.float64)
+        member = piece >= 0
+        piece_mass = np.bincount(piece[member], mass[member], minlength=count)
+        centre = np.stack([np.bincount(piece[member], mass[member] * rest[member, a],
+                                       minlength=count) for a in range(3)], 1)
+        self._piece_mass = wp.array(piece_mass, dtype=float, device=d)
+        self._rest_centre = wp.array(centre / piece_mass[:, None], dtype=wp.vec3, device=d)
+        self._weighted = wp.zeros(count, dtype=wp.vec3, device=d)
+        self._moment = wp.zeros(count, dtype=wp.mat33, device=d)
+        self._rotation = wp.array(np.tile(np.eye(3), (count, 1, 1)), dtype=wp.mat33, device=d)
+
+    def project(self, state: State, dt: float) -> None:
+        """Moves the rigid pieces' phyxels of ``state`` onto their best rigid motion; the
+        velocity change is what that move takes over a substep of ``dt`` [s]."""
+        if self.rigid_count == 0:
+            return
+        m = self.model
+        d = m.device
+        self._weighted.zero_()
+        self._moment.zero_()
+        wp.launch(sum_piece_momenta, dim=m.count, inputs=[self.piece, m.mass, state.x],
+                  outputs=[self._weighted], device=d)
+        wp.launch(sum_piece_moments, dim=m.count,
+                  inputs=[self.piece, m.mass, state.x, m.rest, self._weighted,
+                          self._piece_mass, self._rest_centre],
+                  outputs=[self._moment], device=d)
+        wp.launch(fit_piece_rotations, dim=self.rigid_count, inputs=[self._moment],
+                  outputs=[self._rotation], device=d)
+        wp.launch(place_rigid_phyxels, dim=m.count,
+                  inputs=[self.piece, m.rest, self._weighted, self._piece_mass,
+                          self._rest_centre, self._rotation, dt],
+                  outputs=[state.x, state.v], device=d)

@@ -1,0 +1,164 @@
+"""Warp kernels of the occlusion disks (§7.1-7.2), ray casts against a ``wp.Mesh`` BVH.
+
+The disk of a phyxel pair (a, b), a < b, lies at the pair's midpoint, perpendicular to it,
+of radius ``DISK_RADIUS`` times half the pair's length; its s x s samples are the centres of
+the cells of the square around it that fall inside the disk. A sample is obscured when a cut
+triangle lies on either of its rays from ``a`` and ``b``. The frame of the disk depends only on
+(a, b), so the two edge slots of a pair (a's row and b's) see the same samples. Row r of a
+pair's mask is one 32-bit word (bit c: sample (r, c) obscured), written by one thread.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+#: Disk radius as a fraction of half the pair's length: cones of half-angle atan(0.5) = 27°.
+DISK_RADIUS = 0.5
+
+
+@wp.func
+def compute_disk_frame(pa: wp.vec3, pb: wp.vec3):
+    """Centre [m], in-plane axes e1, e2 (unit) scaled by the disk radius [m]."""
+    axis = pb - pa
+    length = wp.length(axis)
+    n = axis / wp.max(length, 1.0e-30)
+    helper = wp.vec3(1.0, 0.0, 0.0)
+    if wp.abs(n[1]) <= wp.abs(n[0]) and wp.abs(n[1]) <= wp.abs(n[2]):
+        helper = wp.vec3(0.0, 1.0, 0.0)
+    elif wp.abs(n[2]) < wp.abs(n[0]):
+        helper = wp.vec3(0.0, 0.0, 1.0)
+    e1 = wp.normalize(wp.cross(n, helper))
+    e2 = wp.cross(n, e1)
+    radius = DISK_RADIUS * 0.5 * length
+    return 0.5 * (pa + pb), radius * e1, radius * e2
+
+
+#: A disk ray runs from its phyxel to the sample and this fraction of its length beyond, so
+#: a cut through the disk's own plane (midway between a lattice's phyxels) hides it for sure.
+RAY_OVERSHOOT = 1.0e-3
+
+
+@wp.func
+def ray_blocked(mesh: wp.uint64, start: wp.vec3, end: wp.vec3, overshoot: float):
+    """Whether a triangle of ``mesh`` crosses the segment from ``start`` to ``end``,
+    lengthened by ``overshoot`` times its length."""
+    seg = end - start
+    length = wp.length(seg)
+    if length <= 0.0:
+        return False
+    query = wp.mesh_query_ray(mesh, start, seg / length, length * (1.0 + overshoot))
+    return query.result
+
+
+@wp.func
+def box_touches_mesh(mesh: wp.uint64, lower: wp.vec3, upper: wp.vec3):
+    query = wp.mesh_query_aabb(mesh, lower, upper)
+    face = int(0)
+    return wp.mesh_query_aabb_next(query, face)
+
+
+@wp.kernel
+def find_touched_pairs(mesh: wp.uint64, rest: wp.array(dtype=wp.vec3),
+                       radii: wp.array(dtype=float), base: wp.array(dtype=wp.int32),
+                       degree: wp.array(dtype=wp.int32), stride: int,
+                       neighbours: wp.array(dtype=wp.int32), capacity: int,
+                       mask_of_slot: wp.array(dtype=wp.int32),
+                       counts: wp.array(dtype=wp.int32), touched_slot: wp.array(dtype=wp.int32),
+                       touched_owner: wp.array(dtype=wp.int32)):
+    """Edge slots whose pair's cones may meet the new triangles (bounding boxes overlap).
+
+    Each gets a mask row block if it has none (``counts[0]`` masks in use; indices past the
+    host's current capacity are fine, the host grows the masks before the casts) and is listed
+    in ``touched_*`` up to ``capacity`` entries (``counts[1]`` counts them all).
+    """
+    i = wp.tid()
+    p = rest[i]
+    reach = (1.0 + 0.5 * DISK_RADIUS) * radii[i]
+    if not box_touches_mesh(mesh, p - wp.vec3(reach), p + wp.vec3(reach)):
+        return
+    for s in range(degree[i]):
+        k = base[i] + s * stride
+        q = rest[neighbours[k]]
+        pad = wp.vec3(0.5 * DISK_RADIUS * wp.length(q - p))
+        if box_touches_mesh(mesh, wp.min(p, q) - pad, wp.max(p, q) + pad):
+            if mask_of_slot[k] < 0:
+                mask_of_slot[k] = wp.atomic_add(counts, 0, 1)
+            t = wp.atomic_add(counts, 1, 1)
+            if t < capacity:
+                touched_slot[t] = k
+                touched_owner[t] = i
+
+
+@wp.kernel
+def cast_disk_rays(mesh: wp.uint64, rest: wp.array(dtype=wp.vec3),
+                   neighbours: wp.array(dtype=wp.int32), touched_slot: wp.array(dtype=wp.int32),
+                   touched_owner: wp.array(dtype=wp.int32), mask_of_slot: wp.array(dtype=wp.int32),
+                   samples: int, masks: wp.array2d(dtype=wp.int32)):
+    """Thread (t, r): row r of touched pair t; sets the bits of newly obscured samples."""
+    t, r = wp.tid()
+    k = touched_slot[t]
+    i = touched_owner[t]
+    j = neighbours[k]
+    a = wp.min(i, j)
+    b = wp.max(i, j)
+    pa = rest[a]
+    pb = rest[b]
+    centre, e1, e2 = compute_disk_frame(pa, pb)
+    m = mask_of_slot[k]
+    bits = masks[m, r]
+    v = 2.0 * (float(r) + 0.5) / float(samples) - 1.0
+    for c in range(samples):
+        u = 2.0 * (float(c) + 0.5) / float(samples) - 1.0
+        bit = 1 << c
+        if u * u + v * v <= 1.0 and (bits & bit) == 0:
+            point = centre + u * e1 + v * e2
+            if (ray_blocked(mesh, pa, point, RAY_OVERSHOOT)
+                    or ray_blocked(mesh, pb, point, RAY_OVERSHOOT)):
+                bits = bits | bit
+    masks[m, r] = bits
+
+
+@wp.kernel
+def weigh_touched_pairs(touched_slot: wp.array(dtype=wp.int32),
+                        touched_owner: wp.array(dtype=wp.int32),
+                        mask_of_slot: wp.array(dtype=wp.int32), masks: wp.array2d(dtype=wp.int32),
+                        samples: int, disk_samples: int, pair_weights: wp.array(dtype=float),
+                        changed: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32)):
+    """w' = 1 - obscured / n for each touched pair; flags its phyxel's row as changed
+    (``counts[2]`` rows newly flagged, ``counts[3]`` pairs that reached weight 0)."""
+    t = wp.tid()
+    k = touched_slot[t]
+    m = mask_of_slot[k]
+    obscured = int(0)
+    for r in range(samples):
+        obscured += int(wp.bit_count(masks[m, r]))
+    weight = 1.0 - float(obscured) / float(disk_samples)
+    if weight != pair_weights[k]:
+        pair_weights[k] = weight
+        if weight <= 0.0:
+            wp.atomic_add(counts, 3, 1)
+        if wp.atomic_exch(changed, touched_owner[t], 1) == 0:
+            wp.atomic_add(counts, 2, 1)
+
+
+@wp.kernel
+def hide_node_phyxels(mesh: wp.uint64, points: wp.array(dtype=wp.vec3),
+                      rest: wp.array(dtype=wp.vec3), offsets: wp.array(dtype=wp.int32),
+                      phyxels: wp.array(dtype=wp.int32), weights: wp.array(dtype=float),
+                      blind: wp.array(dtype=wp.int32)):
+    """§7 surfel-phyxel bounds: a point keeps only the phyxels it sees past the cut
+    triangles. A point that would see none keeps them all and is counted in ``blind[0]``."""
+    n = wp.tid()
+    seen = int(0)
+    for k in range(offsets[n], offsets[n + 1]):
+        if not ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
+            seen += 1
+    if seen == 0:
+        if offsets[n + 1] > offsets[n]:
+            wp.atomic_add(blind, 0, 1)
+        return
+    for k in range(offsets[n], offsets[n + 1]):
+        if ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
+            weights[k] = 0.0
