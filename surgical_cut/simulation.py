@@ -227,7 +227,9 @@ class Simulation:
         A blade that moves sideways (more than ``CUTTING_SLANT`` of its motion across its
         axis) cuts what it meets and pushes nothing: pushing the tissue aside would move the
         rest-space image of the blade from frame to frame, and the cut would wander around
-        the phyxels in its way and cut them out. Along its axis it pushes (and dents).
+        the phyxels in its way and cut them out. Nor does a blade whose tip is in the
+        tissue (its rest-space image, and a contact radius up the blade, inside the body):
+        it has pierced it or stands in its own cut. Otherwise it pushes (and dents).
         """
         if not path:
             self._control.radius = 0.0
@@ -244,8 +246,11 @@ class Simulation:
         move = 0.5 * (end[0] + end[1] - start[0] - start[1])
         across = np.linalg.norm(np.cross(blade, move))
         sideways = across > CUTTING_SLANT * np.linalg.norm(blade) * np.linalg.norm(move)
-        self._control.set_tool(start, end, 0.0 if sideways else
-                               tool.shaft_radius + 0.5 * self.model.spacing)
+        radius = tool.shaft_radius + 0.5 * self.model.spacing
+        tip = self._rest_map(self.substepper.state, end[:1], self.solver.pieces.piece)
+        inside = self.body.inside(tip)[0] and self.body.inside(
+            tip + radius * (end[1] - end[0]) / max(np.linalg.norm(end[1] - end[0]), 1e-12))[0]
+        self._control.set_tool(start, end, 0.0 if sideways or inside else radius)
 
     def _sweep_to_rest(self, stations: np.ndarray) -> np.ndarray:
         """The frame's blade sweep (stations (S, B + 1, 3), world [m]) as rest-space cut

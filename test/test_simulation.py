@@ -137,10 +137,11 @@ def test_tool_pressed_on_the_top_dents_it_and_feels_the_push(sim):
     def top_under_tool(with_tool):
         sim.reset()
         top = sim.scene.bounds[1, 2]
-        # the blade upright, pressed tip first (along its axis it pushes; sideways it cuts)
+        # the blade upright, pressed tip first 2.4 mm into the top (along its axis it
+        # pushes; sideways, or pierced deeper than its contact radius, it cuts)
         for k in range(25):
             if with_tool:
-                sim.push_tool_pose(k / 60, [0.0, 0.0, top + 0.004 - 0.0004 * k], [0, 0, 0, 1])
+                sim.push_tool_pose(k / 60, [0.0, 0.0, top + 0.0024 - 0.0002 * k], [0, 0, 0, 1])
             stats = sim.step(1 / 60)
         v, _ = sim.surface()
         rest = sim.body.rest_surface.vertices

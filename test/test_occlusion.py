@@ -1,0 +1,137 @@
+"""Occlusion disks (§7.1-7.2): the Warp ray casts against Embree's, the per-pair masks,
+plain visibility, and the node-phyxel visibility of the surface."""
+
+import numpy as np
+import pytest
+
+from surgical_cut import load_scene
+from surgical_cut.cutting import plane_triangles
+from surgical_cut.meshless import Model, NodeCoupling, sample_phyxels
+from surgical_cut.occlusion import OcclusionDisks, disk_samples
+from surgical_cut.reference.occlusion import EmbreeOccluder, disk_points
+
+SPACING = 0.004
+
+
+def block(jitter=0.4, seed=5):
+    scene = load_scene({
+        "tissue": {"shape": {"type": "box", "size": [0.024, 0.02, 0.016]}},
+        "material": {"youngs_modulus": 1.0e4, "poisson_ratio": 0.45, "density": 1000.0},
+        "resolution": {"phyxel_spacing": SPACING, "grid_cell": SPACING},
+        "gravity": [0.0, 0.0, 0.0],
+        "tool": {"blade": {"start": [0, 0, 0], "end": [0, 0, 0.01]}, "shaft_radius": 0.001},
+    })
+    return Model(sample_phyxels(scene, jitter=jitter, seed=seed), scene.material, SPACING)
+
+
+def pairs(model):
+    """(slot, owner, neighbour) of every edge slot in use."""
+    rows = model.rows(np.arange(model.edge_slots))
+    owner = np.concatenate([np.full(len(r), i) for i, r in enumerate(rows)])
+    slots = np.concatenate(rows)
+    return slots, owner, model.neighbours.numpy()[slots]
+
+
+def random_triangles(rng, count, size):
+    centres = rng.uniform(-0.01, 0.01, size=(count, 1, 3))
+    return centres + rng.normal(size=(count, 3, 3)) * size
+
+
+def test_disk_samples_fill_the_disk_and_one_sample_is_the_midpoint():
+    assert len(disk_samples(1)) == 1 and np.allclose(disk_samples(1), 0.0)
+    uv = disk_samples(16)
+    assert len(uv) == 208 and (np.hypot(*uv.T) <= 1.0).all()  # of the 256 cells of the square
+    p = disk_points(np.zeros((1, 3)), np.array([[0.004, 0.0, 0.0]]), 16)[0]
+    np.testing.assert_allclose(p[:, 0], 0.002)  # the disk is at the midpoint, normal to the pair
+    assert np.hypot(p[:, 1], p[:, 2]).max() <= 0.5 * 0.002 + 1e-12
+
+
+def test_warp_counts_match_embree_within_one_sample_per_disk():
+    model = block()
+    rng = np.random.default_rng(7)
+    tri = random_triangles(rng, 40, 0.004)
+    disks = OcclusionDisks(model, samples=16)
+    stats = disks.update(tri)
+    assert stats.pairs >= 1000
+    slots, owner, neighbour = pairs(model)
+    weights = model.pair_weights.numpy()[slots]
+    touched = disks.mask_of_slot.numpy()[slots] >= 0
+    rest = model.rest.numpy().astype(np.float64)
+    a, b = np.minimum(owner, neighbour)[touched], np.maximum(owner, neighbour)[touched]
+    want = EmbreeOccluder(tri).obscured(rest[a], rest[b], 16)
+    got = np.rint((1.0 - weights[touched]) * disks.disk_samples).astype(int)
+    assert np.abs(got - want).max() <= 1
+    assert (want > 0).sum() > 100 and (got == want).mean() > 0.99
+    assert (weights[~touched] == 1.0).all()  # untouched pairs have no mask and full weight
+
+
+def test_masks_count_a_sample_once_and_cuts_in_pieces_add_up():
+    rng = np.random.default_rng(3)
+    tri = random_triangles(rng, 30, 0.004)
+    whole, halves, twice = block(), block(), block()
+    OcclusionDisks(whole).update(tri)
+    d = OcclusionDisks(halves)
+    d.update(tri[:15])
+    second = d.update(tri[15:])
+    d2 = OcclusionDisks(twice)
+    d2.update(tri)
+    again = d2.update(tri)
+    np.testing.assert_array_equal(halves.pair_weights.numpy(), whole.pair_weights.numpy())
+    np.testing.assert_array_equal(twice.pair_weights.numpy(), whole.pair_weights.numpy())
+    assert again.rows == 0 and again.new_masks == 0 and second.new_masks > 0
+
+
+def test_plain_visibility_drops_a_pair_once_its_segment_is_cut():
+    model = block(jitter=0.0)
+    plane = plane_triangles([0.0011, 0.0, 0.0], [1.0, 0.0, 0.0], 0.05)  # between two columns
+    OcclusionDisks(model, samples=1).update(plane)
+    slots, owner, neighbour = pairs(model)
+    rest = model.rest.numpy()
+    across = (rest[owner, 0] - 0.0011) * (rest[neighbour, 0] - 0.0011) < 0
+    weights = model.pair_weights.numpy()[slots]
+    np.testing.assert_array_equal(weights[across], 0.0)
+    np.testing.assert_array_equal(weights[~across], 1.0)
+
+
+def test_disks_weaken_a_bond_gradually_as_a_cut_advances_past_it():
+    model = block(jitter=0.0)
+    disks = OcclusionDisks(model, samples=16)
+    slots, owner, neighbour = pairs(model)
+    rest = model.rest.numpy()
+    pair = np.flatnonzero((rest[owner, 0] < 0) & (rest[neighbour, 0] > 0)
+                          & (rest[owner, 1] == rest[neighbour, 1])
+                          & (rest[owner, 2] == rest[neighbour, 2]))[0]
+    y, z = rest[owner[pair], 1], rest[owner[pair], 2]
+    seen = []
+    for edge in np.linspace(z - 0.002, z + 0.002, 9):  # a cut x = 0 whose edge rises past it
+        disks.update(np.array([[[0.0, y - 0.05, -0.05], [0.0, y + 0.05, -0.05],
+                                [0.0, y + 0.05, edge]],
+                               [[0.0, y - 0.05, -0.05], [0.0, y + 0.05, edge],
+                                [0.0, y - 0.05, edge]]]))
+        seen.append(float(model.pair_weights.numpy()[slots[pair]]))
+    assert seen[0] == 1.0 and seen[-1] == 0.0
+    assert (np.diff(seen) <= 0).all() and len(set(seen)) >= 5  # smooth: several steps
+
+
+def test_a_node_follows_only_the_phyxels_it_sees_past_a_cut():
+    model = block(jitter=0.0)
+    from surgical_cut.occlusion import cut_mesh
+
+    plane = plane_triangles([0.0011, 0.0, 0.0], [1.0, 0.0, 0.0], 0.05)
+    points = np.array([[0.0005, 0.0, 0.0], [0.02, 0.0, 0.0]])
+    plain = NodeCoupling(model, points)
+    hidden = NodeCoupling(model, points, cut_mesh(plane, "cpu"))
+    rest = model.rest.numpy()
+    off, phyx = hidden.offsets.numpy(), hidden.phyxels.numpy()
+    w, w0 = hidden.weights.numpy(), plain.weights.numpy()
+    row = slice(off[0], off[1])
+    beyond = rest[phyx[row], 0] > 0.0011
+    assert beyond.any() and (w[row][beyond] == 0).all() and (w[row][~beyond] > 0).all()
+    np.testing.assert_array_equal(w[off[1]:off[2]], w0[off[1]:off[2]])  # nothing in the way
+    assert hidden.blind == 0
+
+
+@pytest.mark.parametrize("samples", [0, 33])
+def test_disks_refuse_a_sample_count_a_mask_row_cannot_hold(samples):
+    with pytest.raises(ValueError, match="samples per side"):
+        OcclusionDisks(block(), samples)
