@@ -155,3 +155,31 @@ def test_tool_pressed_on_the_top_dents_it_and_feels_the_push(sim):
     assert pressed_sag - free_sag < -5e-4  # [m] a dent beyond the sag under gravity
     force, _ = sim.contact_wrench()
     assert force[2] > 1e-3  # [N] the tissue pushes the tool up
+
+
+def test_incision_leaves_a_slit_with_two_walls_of_their_own(sim):
+    from surgical_cut.trajectories import make_trajectory
+
+    sim.reset()
+    traj = make_trajectory("incision", sim.scene.bounds, speed=0.05)
+    t = 0.0
+    while t < traj.duration:
+        for s in np.arange(t, t + 1 / 60, 1 / 1000):  # a 1 kHz stream into 60 Hz frames
+            p, q = traj.pose(s)
+            sim.push_tool_pose(s, p[0], q[0])
+        stats = sim.step(1 / 60)
+        t += 1 / 60
+        assert stats.solver.clamped == 0 and stats.solver.inverted == 0
+    v, tri = sim.surface()
+    mesh = trimesh.Trimesh(v, tri, process=False)
+    assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 1
+    walls = sim.cut_walls()
+    normal_x = mesh.face_normals[walls, 0]
+    left, right = tri[walls][normal_x < -0.9], tri[walls][normal_x > 0.9]
+    assert len(left) > 50 and len(right) > 50  # both walls of the slit, facing apart
+    # each wall has its own vertices, but where the cut ends inside (the slit's floor)
+    rest = sim.body.rest_surface.vertices
+    shared = np.intersect1d(left, right)
+    floor = rest[np.union1d(left, right), 2].min() + 2 * sim.scene.resolution.grid_cell
+    assert (rest[shared, 2] < floor).all() and len(shared) < 0.2 * len(np.unique(left))
+    assert sim.occlusion.severed > 0  # and the bonds across it are gone
