@@ -39,7 +39,7 @@ setup(
             "scikit-fem",
             "embreex",
         ],
-        "bench": ["newton", "scikit-fem", "embreex"],
+        "bench": ["newton", "scikit-fem", "embreex", "matplotlib"],
     },
     zip_safe=True,
     maintainer="surgical_cut maintainers",

@@ -135,3 +135,15 @@ def test_a_node_follows_only_the_phyxels_it_sees_past_a_cut():
 def test_disks_refuse_a_sample_count_a_mask_row_cannot_hold(samples):
     with pytest.raises(ValueError, match="samples per side"):
         OcclusionDisks(block(), samples)
+
+
+def test_probe_pairs_count_like_embree():
+    from surgical_cut.occlusion import cut_mesh, obscured_samples
+
+    rng = np.random.default_rng(11)
+    tri = random_triangles(rng, 20, 0.004)
+    pa = rng.uniform(-0.01, 0.01, size=(300, 3))
+    pb = pa + rng.normal(size=(300, 3)) * 0.003
+    got = obscured_samples(cut_mesh(tri, "cpu"), pa, pb, 16, "cpu")
+    want = EmbreeOccluder(tri).obscured(pa, pb, 16)
+    assert np.abs(got - want).max() <= 1 and want.sum() > 0

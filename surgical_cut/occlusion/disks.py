@@ -12,7 +12,8 @@ import warp as wp
 from ..meshless.model import Model
 from .kernels import DISK_RADIUS, cast_disk_rays, find_touched_pairs, weigh_touched_pairs
 
-__all__ = ["OcclusionDisks", "OcclusionStats", "disk_samples", "cut_mesh", "DISK_RADIUS"]
+__all__ = ["OcclusionDisks", "OcclusionStats", "disk_samples", "cut_mesh", "obscured_samples",
+           "DISK_RADIUS"]
 
 #: Largest samples per side: a mask row is one 32-bit word.
 MAX_SAMPLES = 32
@@ -33,6 +34,25 @@ def cut_mesh(triangles: np.ndarray, device: str) -> wp.Mesh:
     return wp.Mesh(points=wp.array(tri, dtype=wp.vec3, device=device),
                    indices=wp.array(np.arange(len(tri), dtype=np.int32), dtype=wp.int32,
                                     device=device))
+
+
+def obscured_samples(mesh: wp.Mesh, pa: np.ndarray, pb: np.ndarray, samples: int,
+                     device: str) -> np.ndarray:
+    """Obscured samples (P,) int of the disks of arbitrary pairs (pa, pb) [m] (P, 3), pa
+    standing for the lower phyxel index, by the same kernel ``OcclusionDisks`` casts with
+    (for probes and charts: no model, no masks kept)."""
+    p = len(pa)
+    if p == 0:
+        return np.zeros(0, np.int64)
+    points = wp.array(np.concatenate([pa, pb]).astype(np.float64), dtype=wp.vec3, device=device)
+    index = wp.array(np.arange(p, dtype=np.int32), dtype=wp.int32, device=device)
+    partner = wp.array(np.arange(p, 2 * p, dtype=np.int32), dtype=wp.int32, device=device)
+    masks = wp.zeros((p, samples), dtype=wp.int32, device=device)
+    wp.launch(cast_disk_rays, dim=(p, samples),
+              inputs=[mesh.id, points, partner, index, index, index, samples],
+              outputs=[masks], device=device)
+    bits = masks.numpy().view(np.uint32)
+    return np.unpackbits(bits.view(np.uint8), axis=1).sum(axis=1)
 
 
 @dataclass
