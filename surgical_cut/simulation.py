@@ -8,7 +8,9 @@ The public, ROS-free Python API::
     stats = sim.step(dt)
     verts, tris = sim.surface()
 
-Stages with no work in a frame are skipped and do not appear in ``FrameStats.timings``.
+Stages with no work in a frame are skipped and do not appear in ``FrameStats.timings``; a
+body at rest that no tool touches sleeps (no substeps, no surface work: an idle frame costs
+nothing) until the tool moves or a cut wakes it.
 The surface is the splitting-cubes surface of the scene's shape and of every cut so far;
 the blade cuts along its sweep between consecutive poses, mapped from the deformed tissue
 back to rest space. Occlusion disks weaken the bonds of the phyxel pairs the cut passes
@@ -59,6 +61,12 @@ OCCLUSION_NUDGE = 1e-3
 
 #: A blade whose motion leaves its axis by more than this (sine of the angle) is cutting.
 CUTTING_SLANT = 0.1
+
+#: The body sleeps (its frames skip the substeps and the surface) once no phyxel has moved
+#: faster than SLEEP_SPEED [m/s] for SLEEP_FRAMES frames without tool contact; a moving tool
+#: or a cut wakes it. 0.1 mm/s is under 2 um a frame at 60 Hz: at rest for the eye and the hand.
+SLEEP_SPEED = 1e-4
+SLEEP_FRAMES = 10
 
 #: Stage names in frame order; the ROS node appends "encode" and "publish".
 STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface")
@@ -200,15 +208,26 @@ class Simulation:
                 stats.timings["cut"] = time.perf_counter() - t0
                 self._weaken_bonds(rest, stats)
 
-        t0 = time.perf_counter()
-        self._set_tool(path)
-        stats.solver = self.substepper.frame(self._control, dt)
-        self._wrench = (stats.solver.force, stats.solver.torque)
-        stats.timings["substeps"] = time.perf_counter() - t0
+        moved = any(not (np.array_equal(p.position, path[0].position)
+                         and np.array_equal(p.quat_xyzw, path[0].quat_xyzw)) for p in path[1:])
+        if moved or stats.occlusion is not None or self._surface_dirty:
+            self._still_frames = 0  # awake
+        if self._still_frames >= SLEEP_FRAMES:
+            stats.solver = SubstepStats(force=np.zeros(3), torque=np.zeros(3))
+            self._wrench = (stats.solver.force, stats.solver.torque)
+        else:
+            t0 = time.perf_counter()
+            self._set_tool(path)
+            stats.solver = self.substepper.frame(self._control, dt)
+            self._wrench = (stats.solver.force, stats.solver.torque)
+            still = (stats.solver.contacts == 0
+                     and self.substepper.max_speed() < SLEEP_SPEED)
+            self._still_frames = self._still_frames + 1 if still else 0
+            stats.timings["substeps"] = time.perf_counter() - t0
 
-        t0 = time.perf_counter()
-        self._deform_surface()
-        stats.timings["surface"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            self._deform_surface()
+            stats.timings["surface"] = time.perf_counter() - t0
 
         if self._surface_dirty:
             self._surface_dirty = False
@@ -385,6 +404,7 @@ class Simulation:
         self._cut_mesh = None
         self._reported: np.ndarray | None = None
         self._wrench = (np.zeros(3), np.zeros(3))
+        self._still_frames = 0  # frames in a row at rest, no contact
 
     @property
     def phyxel_count(self) -> int:

@@ -183,3 +183,25 @@ def test_incision_leaves_a_slit_with_two_walls_of_their_own(sim):
     floor = rest[np.union1d(left, right), 2].min() + 2 * sim.scene.resolution.grid_cell
     assert (rest[shared, 2] < floor).all() and len(shared) < 0.2 * len(np.unique(left))
     assert sim.occlusion.severed > 0  # and the bonds across it are gone
+
+
+def test_a_body_at_rest_sleeps_and_a_moving_tool_wakes_it():
+    import yaml
+
+    data = yaml.safe_load(default_scene_path().read_text())
+    data["material"]["damping"] = 60.0  # rings down in a few frames
+    data["resolution"]["phyxel_spacing"] = 0.008
+    data["fixed_region"]["depth"] = 0.009  # a layer of these coarser phyxels
+    sim = Simulation(load_scene(data), device="cpu")
+    asleep = 0
+    for k in range(600):
+        sim.push_tool_pose(k / 60, [0.0, 0.0, 0.05], [0, 0, 0, 1])  # a still tool, far above
+        stats = sim.step(1 / 60)
+        if stats.solver.substeps == 0:
+            asleep += 1
+            if asleep == 3:
+                break
+    assert asleep == 3 and "substeps" not in stats.timings and "surface" not in stats.timings
+    assert not stats.surface_changed and not stats.solver.force.any()
+    sim.push_tool_pose(k / 60 + 0.1, [0.0, 0.0, 0.04], [0, 0, 0, 1])  # the tool moves: awake
+    assert sim.step(1 / 60).solver.substeps > 0

@@ -554,3 +554,9 @@ def compute_stiffness_bound(d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp
         k = rev_edge[rev_base[j] + s * stride]
         total += wp.length(d[k]) * spread[slot_owner[k]]
     bound[j] = total / mass[j]
+
+
+@wp.kernel
+def compute_max_speed(v: wp.array(dtype=wp.vec3), fastest: wp.array(dtype=float)):
+    """The largest phyxel speed [m/s] into ``fastest[0]`` (zeroed by the caller)."""
+    wp.atomic_max(fastest, 0, wp.length(v[wp.tid()]))

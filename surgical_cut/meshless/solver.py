@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .kernels import (compute_displacement_gradients, compute_phyxel_forces,
+from .kernels import (compute_displacement_gradients, compute_max_speed, compute_phyxel_forces,
                       compute_row_spread, compute_stiffness_bound, compute_strain_energy,
                       integrate_phyxels)
 from .model import Model, State
@@ -244,6 +244,7 @@ class Substepper:
         self.use_graphs = use_graphs
         self.state = solver.model.state()
         self._spare = solver.model.state()
+        self._fastest = wp.zeros(1, dtype=float, device=solver.model.device)
         # None until a first frame has run uncaptured (kernels must be loaded before capture)
         self._graphs: dict[tuple[int, float, float, int], object] | None = None
 
@@ -276,6 +277,15 @@ class Substepper:
         sim_time = n * dt
         return SubstepStats(n, dt, sim_time / frame_dt, int(counters[0]), int(counters[1]),
                             int(counters[2]), impulse[0] / sim_time, impulse[1] / sim_time)
+
+    def max_speed(self) -> float:
+        """The largest phyxel speed [m/s] of the current state (one float read back)."""
+        m = self.solver.model
+        self._fastest.zero_()
+        if m.count:
+            wp.launch(compute_max_speed, dim=m.count, inputs=[self.state.v],
+                      outputs=[self._fastest], device=m.device)
+        return float(self._fastest.numpy()[0])
 
     def settle(self, control: Control, frame_dt: float, speed_tolerance: float,
                max_time: float) -> float:

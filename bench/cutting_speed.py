@@ -1,0 +1,111 @@
+"""Time per frame while the blade cuts at 20 mm/s, and while idle, by stage.
+
+The fake tool's incision (1 kHz poses into 60 Hz frames) runs through a scene; frames
+with the blade inside the tissue count as cutting, the first frames after the tool
+stopped as idle while the body settles (no poses: nothing to cut, no ray casts, but the
+body still moves), and the frames once it sleeps at rest as asleep. Each stage's median
+over those frames, and the whole frame's. Scenes: the default one, and on GPUs the same block at 100k phyxels.
+
+    .venv/bin/python -m bench.cutting_speed [--device cuda:0]
+    # writes docs/cutting_speed-<device>.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import warp as wp
+
+from bench.machine import describe, device_bench, write_doc
+from surgical_cut import Simulation, default_scene_path, load_scene
+from surgical_cut.simulation import STAGES
+from surgical_cut.trajectories import make_trajectory
+
+FRAME = 1 / 60
+RATE = 1000.0
+IDLE_FRAMES = 20
+SETTLE_FRAMES = 1200  # at most, for the body to come to rest and sleep
+
+
+def scene_with(phyxels: int | None):
+    """The default scene, or its block at about ``phyxels`` phyxels."""
+    import yaml
+
+    data = yaml.safe_load(default_scene_path().read_text())
+    if phyxels:
+        size = np.prod(data["tissue"]["shape"]["size"])
+        data["resolution"]["phyxel_spacing"] = float((size / phyxels) ** (1 / 3))
+        data["fixed_region"]["depth"] = 1.01 * data["resolution"]["phyxel_spacing"]
+    return load_scene(data)
+
+
+def run(scene, device: str) -> dict:
+    sim = Simulation(scene, device=device)
+    sim.step(FRAME)  # loads the kernels; the first CUDA frame captures its graph
+    traj = make_trajectory("incision", scene.bounds, speed=0.02)
+    cutting, idle = [], []
+    t = 0.0
+    while t < traj.duration:
+        for s in np.arange(t, t + FRAME, 1 / RATE):
+            p, q = traj.pose(s)
+            sim.push_tool_pose(s, p[0], q[0])
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        stats = sim.step(FRAME)
+        wp.synchronize_device(device)
+        stats.timings["frame"] = time.perf_counter() - t0
+        if stats.occlusion is not None and stats.occlusion.pairs:
+            cutting.append(stats)
+        t += FRAME
+    asleep = []
+    for _ in range(SETTLE_FRAMES):
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        stats = sim.step(FRAME)
+        wp.synchronize_device(device)
+        stats.timings["frame"] = time.perf_counter() - t0
+        (asleep if stats.solver.substeps == 0 else idle).append(stats)
+        if len(asleep) == IDLE_FRAMES:
+            break
+    return {"phyxels": sim.phyxel_count, "substeps": idle[-1].solver.substeps,
+            "cutting": cutting, "idle, settling": idle[:IDLE_FRAMES],
+            "idle, asleep": asleep}
+
+
+def median(frames, stage):
+    values = [f.timings.get(stage, 0.0) for f in frames]
+    return statistics.median(values) * 1e3 if values else float("nan")
+
+
+def main() -> None:
+    args, kind = device_bench(argparse.ArgumentParser(description=__doc__.split("\n")[0]))
+    scenes = {"default scene": None}
+    if kind == "cuda":
+        scenes["100k block"] = 100_000
+    lines = ["# Cutting frames by stage", "",
+             f"Machine: {describe()}; Warp device `{args.device}`. The incision at 20 mm/s, "
+             f"{RATE:.0f} Hz poses into {1 / FRAME:.0f} Hz frames; medians [ms] over the "
+             "frames whose blade cut (ray casts ran) and over idle frames after it. "
+             f"Regenerate: `.venv/bin/python -m bench.cutting_speed --device {args.device}`.",
+             ""]
+    stages = list(STAGES) + ["frame"]
+    lines += ["| scene | phyxels | substeps per frame | frames | "
+              + " | ".join(stages) + " |", "|---" * (4 + len(stages)) + "|"]
+    for name, count in scenes.items():
+        result = run(scene_with(count), args.device)
+        for label in ("cutting", "idle, settling", "idle, asleep"):
+            frames = result[label]
+            lines.append(f"| {name}, {label} | {result['phyxels']} | {result['substeps']} | "
+                         f"{len(frames)} | "
+                         + " | ".join(f"{median(frames, s):.2f}" for s in stages) + " |")
+        print(*lines[-3:], sep="\n")
+    lines += ["", "Stages that did not run in a frame count 0 there (idle frames cast no ray; "
+              "asleep ones run no substep either)."]
+    write_doc(f"cutting_speed-{kind}.md", lines)
+
+
+if __name__ == "__main__":
+    main()
