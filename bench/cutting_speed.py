@@ -70,6 +70,8 @@ def run(scene, device: str) -> dict:
         (asleep if stats.solver.substeps == 0 else idle).append(stats)
         if len(asleep) == IDLE_FRAMES:
             break
+    print(f"{sim.phyxel_count} phyxels: severed pairs {sim.occlusion.severed}, masks "
+          f"{sim.occlusion.mask_count}, pieces {sim.solver.pieces.stats}")
     return {"phyxels": sim.phyxel_count, "substeps": idle[-1].solver.substeps,
             "cutting": cutting, "idle, settling": idle[:IDLE_FRAMES],
             "idle, asleep": asleep}
