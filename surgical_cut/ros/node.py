@@ -235,6 +235,11 @@ class SurgicalCutNode(Node):
             ("triangles", str(len(self.sim.surface()[1]))),
             ("nonmanifold_centres", str(self.sim.body.rest_surface.nonmanifold_centres)),
             ("poses_accepted", str(self.poses.accepted)),
+            ("bonds_severed", str(self.sim.occlusion.severed)),
+            ("pieces", str(self.sim.solver.pieces.stats.pieces)),
+            ("rigid_pieces", str(self.sim.solver.pieces.stats.rigid_pieces)),
+            ("softened_phyxels", str(self.sim.model.softened)),
+            ("substep_ms", f"{1e3 * self.sim.solver.stable_dt:.4f}"),
         ]
         values += [(k, str(v)) for k, v in self._cut_totals.items()]
         values += [(f"poses_rejected_{reason}", str(n)) for reason, n in
