@@ -112,7 +112,42 @@ def main(device: str) -> int:
     check("cut block closed", _closed(tt2))
     check("cut block volume", abs(_volume(vv, tt2) - size.prod()) < 1e-3 * size.prod())
     _check_meshless(device, check)
+    _check_occlusion(device, check)
     return 1 if failures else 0
+
+
+def _check_occlusion(device: str, check) -> None:
+    """Occlusion disks on CUDA (atomics hand out masks and list the touched pairs) against
+    the numpy oracle, per pair, within one sample."""
+    from surgical_cut import default_scene_path, load_scene
+    from surgical_cut.meshless import Model, sample_phyxels
+    from surgical_cut.occlusion import OcclusionDisks
+    from surgical_cut.reference.occlusion import obscured
+
+    scene = load_scene(default_scene_path())
+    model = Model(sample_phyxels(scene, jitter=0.4, seed=1, device=device), scene.material,
+                  scene.resolution.phyxel_spacing, device)
+    rng = np.random.default_rng(0)
+    tri = rng.uniform(-0.02, 0.02, size=(30, 1, 3)) * [1, 0.8, 0.4] \
+        + rng.normal(size=(30, 3, 3)) * 0.005
+    disks = OcclusionDisks(model, 16)
+    stats = disks.update(tri)
+    again = disks.update(tri)
+    rows = model.rows(np.arange(model.edge_slots))
+    owner = np.concatenate([np.full(len(r), i) for i, r in enumerate(rows)])
+    slots = np.concatenate(rows)
+    other = model.neighbours.numpy()[slots]
+    touched = np.flatnonzero(disks.mask_of_slot.numpy()[slots] >= 0)[:1500]
+    rest = model.rest.numpy().astype(np.float64)
+    a = np.minimum(owner, other)[touched]
+    b = np.maximum(owner, other)[touched]
+    want = obscured(tri, rest[a], rest[b], 16)
+    got = np.rint((1 - model.pair_weights.numpy()[slots][touched]) * disks.disk_samples)
+    check(f"occlusion on CUDA == oracle within 1 sample ({len(touched)} of {stats.pairs} "
+          f"disks, {(want > 0).sum()} obscured)", np.abs(got - want).max() <= 1)
+    check("occlusion masks count once (a second update changes nothing)",
+          again.rows == 0 and again.new_masks == 0 and stats.masks == len(np.unique(
+              disks.mask_of_slot.numpy()[disks.mask_of_slot.numpy() >= 0])))
 
 
 def _check_meshless(device: str, check) -> None:

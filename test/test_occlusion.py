@@ -147,3 +147,14 @@ def test_probe_pairs_count_like_embree():
     got = obscured_samples(cut_mesh(tri, "cpu"), pa, pb, 16, "cpu")
     want = EmbreeOccluder(tri).obscured(pa, pb, 16)
     assert np.abs(got - want).max() <= 1 and want.sum() > 0
+
+
+def test_numpy_oracle_agrees_with_embree():
+    from surgical_cut.reference.occlusion import obscured
+
+    rng = np.random.default_rng(4)
+    tri = random_triangles(rng, 15, 0.004)
+    pa = rng.uniform(-0.01, 0.01, size=(60, 3))
+    pb = pa + rng.normal(size=(60, 3)) * 0.003
+    want = EmbreeOccluder(tri).obscured(pa, pb, 16)
+    assert np.abs(obscured(tri, pa, pb, 16) - want).max() <= 1 and want.sum() > 0

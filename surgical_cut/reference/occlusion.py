@@ -8,7 +8,7 @@ import numpy as np
 from ..occlusion.disks import disk_samples
 from ..occlusion.kernels import DISK_RADIUS, RAY_OVERSHOOT
 
-__all__ = ["disk_points", "EmbreeOccluder"]
+__all__ = ["disk_points", "segments_blocked", "obscured", "EmbreeOccluder"]
 
 
 def disk_points(pa: np.ndarray, pb: np.ndarray, samples: int) -> np.ndarray:
@@ -32,6 +32,42 @@ def disk_points(pa: np.ndarray, pb: np.ndarray, samples: int) -> np.ndarray:
     uv = disk_samples(samples)
     return (0.5 * (pa + pb))[:, None] + radius[:, None] * (
         uv[None, :, :1] * e1[:, None] + uv[None, :, 1:] * e2[:, None])
+
+
+def segments_blocked(start: np.ndarray, end: np.ndarray, triangles: np.ndarray,
+                     overshoot: float = 0.0) -> np.ndarray:
+    """Möller-Trumbore in numpy: whether a triangle (K, 3, 3) crosses each segment start ->
+    end (M, 3) lengthened by ``overshoot`` times its length, (M,) bool."""
+    start, end = np.asarray(start, np.float64), np.asarray(end, np.float64)
+    tri = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
+    seg = (end - start) * (1 + overshoot)
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    out = np.zeros(len(start), bool)
+    for lo in range(0, len(start), 2048):
+        o, d = start[lo:lo + 2048, None], seg[lo:lo + 2048, None]  # (m, 1, 3)
+        p = np.cross(d, e2[None])
+        det = (e1[None] * p).sum(-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            s = o - tri[None, :, 0]
+            u = (s * p).sum(-1) * inv
+            q = np.cross(s, e1[None])
+            v = (d * q).sum(-1) * inv
+            t = (e2[None] * q).sum(-1) * inv
+        hit = (np.abs(det) > 1e-30) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+        out[lo:lo + 2048] = hit.any(axis=1)
+    return out
+
+
+def obscured(triangles: np.ndarray, pa: np.ndarray, pb: np.ndarray, samples: int) -> np.ndarray:
+    """Obscured samples (P,) of the disks of pairs (pa, pb) (P, 3), numpy only (slow; for
+    machines without Embree)."""
+    points = disk_points(pa, pb, samples)
+    p, n = points.shape[:2]
+    flat = points.reshape(-1, 3)
+    hidden = (segments_blocked(np.repeat(pa, n, axis=0), flat, triangles, RAY_OVERSHOOT)
+              | segments_blocked(np.repeat(pb, n, axis=0), flat, triangles, RAY_OVERSHOOT))
+    return hidden.reshape(p, n).sum(axis=1)
 
 
 class EmbreeOccluder:
