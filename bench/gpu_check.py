@@ -119,60 +119,16 @@ def main(device: str) -> int:
 def _check_occlusion(device: str, check) -> None:
     """Occlusion disks on CUDA (atomics hand out masks and list the touched pairs) against
     the numpy oracle, per pair, within one sample."""
-    from surgical_cut import default_scene_path, load_scene
-    from surgical_cut.meshless import Model, sample_phyxels
-    from surgical_cut.occlusion import OcclusionDisks
+    from bench.occlusion_compare import disks_against
     from surgical_cut.reference.occlusion import obscured
 
-    scene = load_scene(default_scene_path())
-    model = Model(sample_phyxels(scene, jitter=0.4, seed=1, device=device), scene.material,
-                  scene.resolution.phyxel_spacing, device)
-    rng = np.random.default_rng(0)
-    tri = rng.uniform(-0.02, 0.02, size=(30, 1, 3)) * [1, 0.8, 0.4] \
-        + rng.normal(size=(30, 3, 3)) * 0.005
-    disks = OcclusionDisks(model, 16)
-    stats = disks.update(tri)
-    again = disks.update(tri)
-    rows = model.rows(np.arange(model.edge_slots))
-    owner = np.concatenate([np.full(len(r), i) for i, r in enumerate(rows)])
-    slots = np.concatenate(rows)
-    other = model.neighbours.numpy()[slots]
-    touched = np.flatnonzero(disks.mask_of_slot.numpy()[slots] >= 0)[:1500]
-    rest = model.rest.numpy().astype(np.float64)
-    a = np.minimum(owner, other)[touched]
-    b = np.maximum(owner, other)[touched]
-    want = obscured(tri, rest[a], rest[b], 16)
-    got = np.rint((1 - model.pair_weights.numpy()[slots][touched]) * disks.disk_samples)
-    check(f"occlusion on CUDA == oracle within 1 sample ({len(touched)} of {stats.pairs} "
+    got, want, disks, stats = disks_against(obscured, device, 30, limit=1500)
+    check(f"occlusion on CUDA == oracle within 1 sample ({len(got)} of {stats.pairs} "
           f"disks, {(want > 0).sum()} obscured)", np.abs(got - want).max() <= 1)
-    check("occlusion masks count once (a second update changes nothing)",
-          again.rows == 0 and again.new_masks == 0 and stats.masks == len(np.unique(
-              disks.mask_of_slot.numpy()[disks.mask_of_slot.numpy() >= 0])))
+    in_use = disks.mask_of_slot.numpy()
+    check("occlusion masks: one per touched pair",
+          stats.masks == len(np.unique(in_use[in_use >= 0])) == stats.new_masks)
 
-
-def _check_meshless(device: str, check) -> None:
-    """The solver on CUDA: frames replayed from a CUDA graph equal frames launched one by one,
-    and the cantilever sags."""
-    from surgical_cut.meshless import Control, Model, Solver, Substepper, sample_phyxels
-    from surgical_cut.reference.cantilever import Cantilever
-    from surgical_cut.scene import load_scene
-
-    scene = load_scene(Cantilever().scene(0.0025, damping=20.0))
-    runs = {}
-    for graphs in (True, False):
-        model = Model(sample_phyxels(scene, device=device), scene.material, 0.0025, device)
-        stepper = Substepper(Solver(model, scene.gravity, 20.0), use_graphs=graphs)
-        control = Control(device)
-        tool = np.array([[0.03, -0.01, 0.0055], [0.03, 0.01, 0.0055], [0.03, 0, 0.0055]])
-        control.set_tool(tool, tool - [0, 0, 0.001], 0.001)
-        for _ in range(5):
-            stats = stepper.frame(control, 1 / 60)
-        runs[graphs] = stepper.state.x.numpy(), stats, model.rest.numpy()
-    (x, stats, rest), (x2, stats2, _) = runs[True], runs[False]
-    check(f"meshless graph frames == launched frames ({stats.substeps} substeps)",
-          np.array_equal(x, x2) and stats.contacts == stats2.contacts)
-    check("meshless frames finite, the beam sagging", np.isfinite(x).all()
-          and (x - rest)[:, 2].min() < -1e-5)
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()

@@ -48,27 +48,36 @@ def strip(x: float, y0: float, y1: float, z0: float, z1: float) -> np.ndarray:
     return np.array([[a, b, c], [a, c, d]], np.float64)
 
 
-def agreement(device: str) -> list[str]:
+def disks_against(oracle, device: str, triangles: int, limit: int | None = None):
+    """Occlusion disks of a jittered default block cut by random triangles, and an
+    ``oracle(tri, pa, pb, samples)`` of their obscured counts: (Warp counts, oracle counts)
+    per touched pair (the first ``limit`` of them), the disks and their update's stats."""
     scene = load_scene(default_scene_path())
     model = Model(sample_phyxels(scene, jitter=0.4, seed=1, device=device), scene.material,
                   scene.resolution.phyxel_spacing, device)
     rng = np.random.default_rng(0)
-    tri = rng.uniform(-0.02, 0.02, size=(60, 1, 3)) * [1.0, 0.8, 0.4] \
-        + rng.normal(size=(60, 3, 3)) * 0.005
+    tri = rng.uniform(-0.02, 0.02, size=(triangles, 1, 3)) * [1.0, 0.8, 0.4] \
+        + rng.normal(size=(triangles, 3, 3)) * 0.005
     disks = OcclusionDisks(model, SAMPLES)
-    disks.update(tri)
+    stats = disks.update(tri)
     rows = model.rows(np.arange(model.edge_slots))
     owner = np.concatenate([np.full(len(r), i) for i, r in enumerate(rows)])
     slots = np.concatenate(rows)
     other = model.neighbours.numpy()[slots]
-    touched = disks.mask_of_slot.numpy()[slots] >= 0
+    touched = np.flatnonzero(disks.mask_of_slot.numpy()[slots] >= 0)[:limit]
     rest = model.rest.numpy().astype(np.float64)
     a, b = np.minimum(owner, other)[touched], np.maximum(owner, other)[touched]
-    want = EmbreeOccluder(tri).obscured(rest[a], rest[b], SAMPLES)
+    want = oracle(tri, rest[a], rest[b], SAMPLES)
     got = np.rint((1 - model.pair_weights.numpy()[slots][touched]) * disks.disk_samples)
+    return got, want, disks, stats
+
+
+def agreement(device: str) -> list[str]:
+    got, want, disks, _ = disks_against(
+        lambda tri, pa, pb, s: EmbreeOccluder(tri).obscured(pa, pb, s), device, 60)
     diff = np.abs(got - want)
     return ["## (a) Warp against Embree", "",
-            f"{touched.sum()} disks of {disks.disk_samples} samples ({SAMPLES} x {SAMPLES} "
+            f"{len(got)} disks of {disks.disk_samples} samples ({SAMPLES} x {SAMPLES} "
             f"square), 60 random triangles through a jittered default block; "
             f"{(want > 0).sum()} disks partly or wholly obscured.", "",
             "| largest difference [samples] | disks equal | disks within 1 |",
