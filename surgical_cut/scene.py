@@ -385,6 +385,7 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
     occ = _mapping(top.get("occlusion", {}), "occlusion", {"samples_per_side": False})
     samples = occ.get("samples_per_side", 16)
     if isinstance(samples, bool) or not isinstance(samples, int) or not 1 <= samples <= 32:
-        raise SceneError("occlusion.samples_per_side", samples, "expected an integer in [1, 32] (a mask row is one 32-bit word)")
+        raise SceneError("occlusion.samples_per_side", samples,
+                         "expected an integer in [1, 32] (a mask row is one 32-bit word)")
 
     return Scene(shape, center, material, resolution, fixed_region, gravity, tool, samples, name)

@@ -389,6 +389,7 @@ class Simulation:
         self.occlusion.reset()
         self.model.pair_weights.fill_(1.0)
         self.model.update_mls()
+        self.solver.refresh()
         self.solver.pieces.reset()
         self._restart()
 

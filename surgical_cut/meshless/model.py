@@ -118,8 +118,9 @@ class Model:
     ``stiffness_cap``, see ``compute_mls_matrices``) and ``radii`` (support h_i) [m] (N,)
     float, ``fixed`` (N,) int32. Neighbour rows in sliced layout (``kernels.py``):
     ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``; per edge slot (S,)
-    ``neighbours`` and ``slot_owner`` (the phyxel whose row it is) int32, ``pair_weights`` float (1 = fully visible), ``d`` vec3 [1/m]
-    and stabilisation weights ``c`` [1/m^2], with ``d_sum`` (N,) vec3 and the rest moments
+    ``neighbours`` and ``slot_owner`` (the phyxel whose row it is) int32, ``pair_weights``
+    float (1 = fully visible), ``d`` vec3 [1/m] and stabilisation weights ``c`` [1/m^2],
+    with ``d_sum`` (N,) vec3 and the rest moments
     ``c_moment`` (N,) mat33 and ``c_sum`` (N,) vec3 of ``c``. Reverse rows (the
     edge slots of the rows that list each phyxel) ``rev_base``, ``rev_degree`` (N,) and
     ``rev_edge`` in the same layout. ``edge_count`` real edges, ``edge_slots`` S >= it.

@@ -98,10 +98,10 @@ class Solver:
         the growth of the Gershgorin stiffness bound over its value at rest (cuts can make
         one-sided fits stiffer than any row of the uncut body), never grows past the rest
         one. Returns the new ``stable_dt`` [s]."""
-        rest_dt = self.stable_dt and self._rest_dt
+        _ = self.stable_dt  # measures the rest values first, if not yet done
         bound = self.stiffness_bound()
         scale = math.sqrt(self._rest_bound / bound) if bound > self._rest_bound else 1.0
-        self._stable_dt = rest_dt * scale
+        self._stable_dt = self._rest_dt * scale
         return self._stable_dt
 
     def stiffness_bound(self) -> float:
@@ -165,9 +165,8 @@ class Solver:
         yld, creep, cap = m.plastic_numbers
         wp.launch(compute_phyxel_forces, dim=m.count,
                   inputs=[m.rest, state_in.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
-                          m.d, m.d_sum, m.c, m.c_moment, m.c_sum, m.elastic_volume, m.lam_stvk, m.mu,
-                          m.kv, m.ks, yld, creep, cap, dt,
-                          state_in.plastic],
+                          m.d, m.d_sum, m.c, m.c_moment, m.c_sum, m.elastic_volume,
+                          m.lam_stvk, m.mu, m.kv, m.ks, yld, creep, cap, dt, state_in.plastic],
                   outputs=[state_out.plastic, self.own_force, self.pair_force, self.counters],
                   device=d)
         wp.launch(integrate_phyxels, dim=m.count,
