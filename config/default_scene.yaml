@@ -28,7 +28,7 @@ tool:
   # Blade segment in the tool frame [m]: its tip at the frame origin, along the shaft (+z).
   blade:
     start: [0.0, 0.0, 0.0]
-    end: [0.0, 0.0, 0.04]     # a 40 mm cutting edge, longer than the block is thick
+    end: [0.0, 0.0, 0.07]     # 70 mm: through the block and the sag below it (circle)
   shaft_radius: 0.0015       # [m]
 
 occlusion:

@@ -61,7 +61,8 @@ def _polyline(points: np.ndarray, speed: float) -> tuple[float, Callable]:
 
 
 def make_trajectory(name: str, bounds: np.ndarray, *, speed: float = 0.02,
-                    depth: float = 0.010, seed: int = 0) -> Trajectory:
+                    depth: float = 0.010, seed: int = 0,
+                    blade_length: float | None = None) -> Trajectory:
     """Builds a scripted trajectory for tissue with rest ``bounds`` [m] (2, 3).
 
     Args:
@@ -69,6 +70,9 @@ def make_trajectory(name: str, bounds: np.ndarray, *, speed: float = 0.02,
         speed: tool speed [m/s] along the path.
         depth: incision depth below the top face [m] (``incision``, ``random``).
         seed: random seed (``random``).
+        blade_length: the tool's blade [m] (``circle``: its tip goes as deep as the blade
+            allows with its top still above the tissue, for a sagging body hangs below its
+            rest bounds; without it, 15 mm below them).
     """
     if name not in TRAJECTORIES:
         raise ValueError(f"unknown trajectory {name!r}; choose one of {', '.join(TRAJECTORIES)}")
@@ -88,7 +92,8 @@ def make_trajectory(name: str, bounds: np.ndarray, *, speed: float = 0.02,
         # plunge beside the circle (the plunge pushes the tissue), cut in to the circle and
         # a little past it, go round once and 5 % more, across the cut in: a closed cut
         radius = 0.3 * min(hi[0] - lo[0], hi[1] - lo[1])
-        z_cut, z_out = lo[2] - 3 * _MARGIN, top + _MARGIN  # below a sagging bottom
+        z_out = top + _MARGIN
+        z_cut = lo[2] - 3 * _MARGIN if blade_length is None else z_out - blade_length
         r_plunge = radius + 2 * _MARGIN
         phase = np.linspace(0.0, 2 * np.pi * (1 + _CIRCLE_OVERLAP), 257)
         arc = np.stack([radius * np.cos(phase), radius * np.sin(phase),

@@ -205,3 +205,32 @@ def test_a_body_at_rest_sleeps_and_a_moving_tool_wakes_it():
     assert not stats.surface_changed and not stats.solver.force.any()
     sim.push_tool_pose(k / 60 + 0.1, [0.0, 0.0, 0.04], [0, 0, 0, 1])  # the tool moves: awake
     assert sim.step(1 / 60).solver.substeps > 0
+
+
+def test_circle_cuts_out_a_cylinder_that_falls_free(sim):
+    from surgical_cut.trajectories import make_trajectory
+
+    sim.reset()
+    blade = np.linalg.norm(np.subtract(sim.scene.tool.blade_end, sim.scene.tool.blade_start))
+    traj = make_trajectory("circle", sim.scene.bounds, blade_length=blade)  # 20 mm/s
+    plunge = blade / 0.02  # [s] the lift at the end, skipped
+    t, clamped = 0.0, 0
+    while t < traj.duration - plunge + 0.5:  # until the turn is done and half a second on
+        for s in np.arange(t, t + 1 / 60, 1 / 1000):
+            p, q = traj.pose(s)
+            sim.push_tool_pose(s, p[0], q[0])
+        stats = sim.step(1 / 60)
+        clamped += stats.solver.clamped > 0
+        t += 1 / 60
+    # the last bonds tear under the hanging cylinder's weight: a few phyxels of the bridge
+    # invert and a frame or two clamp their speed, no more
+    assert clamped <= 3 and np.isfinite(sim.substepper.state.x.numpy()).all()
+    mesh = trimesh.Trimesh(*sim.surface(), process=False)
+    sizes = sorted(len(piece.faces) for piece in mesh.split(only_watertight=False))
+    assert mesh.is_watertight and sizes[-2] > 5000  # the block and the cylinder, apart
+    rest = sim.model.rest.numpy()
+    drop = (sim.substepper.state.x.numpy() - rest)[:, 2]
+    inner = np.hypot(rest[:, 0], rest[:, 1]) < 0.009
+    outer = np.hypot(rest[:, 0], rest[:, 1]) > 0.016
+    assert drop[inner].mean() < -0.02 and drop[outer].mean() > -0.004  # [m] it falls, alone
+    assert sim.solver.pieces.stats.pieces >= 2

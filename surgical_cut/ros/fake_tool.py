@@ -54,8 +54,10 @@ class FakeToolNode(Node):
             raise ValueError(f"trajectory must be one of {', '.join(TRAJECTORIES)}, "
                              f"got {p['trajectory']!r}")
         scene = load_scene(p["scene"])
+        blade = np.subtract(scene.tool.blade_end, scene.tool.blade_start)
         self.trajectory = make_trajectory(p["trajectory"], scene.bounds, speed=float(p["speed"]),
-                                          depth=float(p["depth"]), seed=int(p["seed"]))
+                                          depth=float(p["depth"]), seed=int(p["seed"]),
+                                          blade_length=float(np.linalg.norm(blade)))
         self.rate = float(p["rate"])
         self.duration = float(p["duration"]) or self.trajectory.duration
         self.frame_id = p["frame_id"]
