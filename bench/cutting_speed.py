@@ -96,8 +96,16 @@ def main() -> None:
     stages = list(STAGES) + ["frame"]
     lines += ["| scene | phyxels | substeps per frame | frames | "
               + " | ".join(stages) + " |", "|---" * (4 + len(stages)) + "|"]
+    goals = []
     for name, count in scenes.items():
         result = run(scene_with(count), args.device)
+        frame, substeps = median(result["cutting"], "frame"), median(result["cutting"], "substeps")
+        budget = 4.0 if count else 1e3 / 60  # [ms] issue 5: 100k on an H100; default on a CPU
+        if (kind == "cuda") == bool(count):
+            goals.append(f"- {name} while cutting: {frame:.1f} ms a frame against a goal of "
+                         f"{budget:.1f} ms ({'met' if frame <= budget else f'{frame / budget:.1f}x over'}"
+                         f"); the substeps take {substeps:.1f} ms of it ({result['substeps']} a "
+                         "frame: the explicit stability limit at this spacing and material).")
         for label in ("cutting", "idle, settling", "idle, asleep"):
             frames = result[label]
             lines.append(f"| {name}, {label} | {result['phyxels']} | {result['substeps']} | "
@@ -105,7 +113,9 @@ def main() -> None:
                          + " | ".join(f"{median(frames, s):.2f}" for s in stages) + " |")
         print(*lines[-3:], sep="\n")
     lines += ["", "Stages that did not run in a frame count 0 there (idle frames cast no ray; "
-              "asleep ones run no substep either)."]
+              "asleep ones run no substep either).", "", "Against issue 5's goals (60 frames/s "
+              "for the default scene on the 2-core CPU; 4 ms for the 100k block on an H100):",
+              ""] + goals
     write_doc(f"cutting_speed-{kind}.md", lines)
 
 
