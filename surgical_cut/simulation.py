@@ -109,7 +109,7 @@ class FrameStats:
     ``occlusion``: the disks the sweep's triangles touched and the bonds they weakened, and
     ``pieces``: the body's pieces after the refit (both None when nothing was cut);
     ``solver``: the frame's substeps (counts of inverted, speed-clamped and contact phyxels,
-    slow motion); ``surface_changed``: whether :meth:`Simulation.surface` differs from the
+    slow motion; 0 substeps while the body sleeps); ``surface_changed``: whether :meth:`Simulation.surface` differs from the
     last frame; ``triangles``: the surface's triangle count after the frame.
     """
 
