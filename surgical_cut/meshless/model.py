@@ -32,7 +32,7 @@ EDGE_STRIDE = 32
 RANK_TOLERANCE = 1e-3
 #: A refitted row may be as stiff as this percentile of the uncut rows (natural faces and
 #: edges included, which the measured substep already allows for) or as itself uncut.
-STIFFNESS_PERCENTILE = 90
+STIFFNESS_PERCENTILE = 90.0
 #: A phyxel carries its whole volume's stiffness while its pair weights sum to at least this
 #: many (or its uncut neighbour count, if smaller; a lattice corner has about 10, a face
 #: phyxel 16); below, its elastic volume shrinks in proportion (``compute_mls_matrices``).
@@ -114,8 +114,8 @@ class Model:
 
     Arrays (device): ``rest`` [m] (N,) vec3, ``mass`` [kg], ``volume`` [m^3], the
     ``elastic_volume`` [m^3] its energy is integrated over (less than ``volume`` where cuts
-    left a phyxel few bonds, or a fit stiffer than any of the uncut body's: ``stiffness`` and
-    ``stiffness_cap``, see ``compute_mls_matrices``) and ``radii`` (support h_i) [m] (N,)
+    left a phyxel few bonds, or a fit stiffer than most of the uncut body's and than its own
+    uncut one: ``stiffness`` and ``stiffness_cap``, see ``compute_mls_matrices``) and ``radii`` (support h_i) [m] (N,)
     float, ``fixed`` (N,) int32. Neighbour rows in sliced layout (``kernels.py``):
     ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``; per edge slot (S,)
     ``neighbours`` and ``slot_owner`` (the phyxel whose row it is) int32, ``pair_weights``
