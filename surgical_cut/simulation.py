@@ -266,9 +266,11 @@ class Simulation:
         across = np.linalg.norm(np.cross(blade, move))
         sideways = across > CUTTING_SLANT * np.linalg.norm(blade) * np.linalg.norm(move)
         radius = tool.shaft_radius + 0.5 * self.model.spacing
-        tip = self._rest_map(self.substepper.state, end[:1], self.solver.pieces.piece)
-        inside = self.body.inside(tip)[0] and self.body.inside(
-            tip + radius * (end[1] - end[0]) / max(np.linalg.norm(end[1] - end[0]), 1e-12))[0]
+        inside = False
+        if not sideways:  # a sideways blade pushes nothing anyway: no mapping needed
+            tip = self._rest_map(self.substepper.state, end[:1], self.solver.pieces.piece)
+            up = radius * blade / max(np.linalg.norm(blade), 1e-12)
+            inside = bool(self.body.inside(np.vstack([tip, tip + up])).all())
         self._control.set_tool(start, end, 0.0 if sideways or inside else radius)
 
     def _sweep_to_rest(self, stations: np.ndarray) -> np.ndarray:

@@ -542,9 +542,9 @@ def compute_stiffness_bound(d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp
                             slot_owner: wp.array(dtype=wp.int32),
                             spread: wp.array(dtype=float), volume: wp.array(dtype=float),
                             bound: wp.array(dtype=float)):
-    """Gershgorin bound of phyxel j's row of M^-1 K per unit elastic modulus [1/(kg m)... as
-    a ratio only]: (1/m_j) sum over the rows i that involve j of |coefficient of j in D_i|
-    times row i's spread. Its maximum over the body bounds omega_max^2 up to the modulus."""
+    """Gershgorin bound of phyxel j's row of M^-1 K divided by the elastic modulus
+    [1/(kg m)]: (1/m_j) times the sum, over the rows i that involve j, of |coefficient of j
+    in D_i| times row i's spread. Its maximum over the body bounds omega_max^2 / modulus."""
     j = wp.tid()
     if fixed[j] != 0:
         bound[j] = 0.0

@@ -103,21 +103,18 @@ class OcclusionDisks:
         self.mask_count = 0
         self.severed = 0
 
-    def update(self, triangles: np.ndarray | wp.Mesh) -> OcclusionStats:
-        """Casts the disks of the pairs near new cut triangles (rest space [m], (K, 3, 3),
-        or their ``cut_mesh``) and updates ``model.pair_weights``; ``changed`` (N,) flags the
+    def update(self, triangles: np.ndarray) -> OcclusionStats:
+        """Casts the disks of the pairs near new cut triangles (rest space [m], (K, 3, 3))
+        and updates ``model.pair_weights``; ``changed`` (N,) flags the
         phyxel rows whose weights moved (cleared first). Only newly obscured samples count:
         a pair's mask remembers what earlier cuts hid."""
         m = self.model
         d = m.device
         stats = OcclusionStats(masks=self.mask_count, severed=self.severed)
         self.changed.zero_()
-        if isinstance(triangles, wp.Mesh):
-            mesh = triangles
-        else:
-            if len(triangles) == 0 or m.count == 0:
-                return stats
-            mesh = cut_mesh(triangles, d)
+        if len(triangles) == 0 or m.count == 0:
+            return stats
+        mesh = cut_mesh(triangles, d)
         while True:
             self._counts.assign(np.array([self.mask_count, 0, 0, 0], np.int32))
             wp.launch(find_touched_pairs, dim=m.count,
