@@ -4,8 +4,10 @@ Holds no simulation state; imports message packages but never rclpy.
 """
 
 from .encoders import (DiagnosticStatus, encode_diagnostics, encode_marker_triangles,
-                       encode_mesh)
-from .poses import PoseValidator, ToolPoseSample
+                       encode_mesh, encode_wrench_stamped)
+from .poses import (POSE_DECODERS, PoseMessage, PoseValidator, ToolPoseSample,
+                    decode_pose_stamped, decode_transform_stamped)
 
 __all__ = ["DiagnosticStatus", "encode_diagnostics", "encode_marker_triangles", "encode_mesh",
-           "PoseValidator", "ToolPoseSample"]
+           "encode_wrench_stamped", "POSE_DECODERS", "PoseMessage", "PoseValidator",
+           "ToolPoseSample", "decode_pose_stamped", "decode_transform_stamped"]

@@ -14,7 +14,8 @@ import numpy as np
 
 from .cdr import CdrWriter
 
-__all__ = ["encode_marker_triangles", "encode_mesh", "encode_diagnostics", "DiagnosticStatus",
+__all__ = ["encode_marker_triangles", "encode_mesh", "encode_wrench_stamped",
+           "encode_diagnostics", "DiagnosticStatus",
            "MARKER_TRIANGLE_LIST", "MARKER_ADD"]
 
 MARKER_TRIANGLE_LIST = 11
@@ -78,6 +79,15 @@ def encode_mesh(vertices: np.ndarray, triangles: np.ndarray) -> bytes:
     w = CdrWriter()
     w.sequence(np.asarray(triangles).reshape(-1, 3), "<u4")
     w.sequence(np.asarray(vertices).reshape(-1, 3), "<f8")
+    return w.bytes()
+
+
+def encode_wrench_stamped(force: Sequence[float], torque: Sequence[float], *, stamp_ns: int,
+                          frame_id: str) -> bytes:
+    """geometry_msgs/WrenchStamped: force [N] (3,), torque [N m] (3,)."""
+    w = CdrWriter()
+    _header(w, stamp_ns, frame_id)
+    w.f64s(*(float(v) for v in force), *(float(v) for v in torque))
     return w.bytes()
 
 

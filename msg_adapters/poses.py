@@ -1,72 +1,159 @@
 """Tool pose messages -> ``(stamp_s, position, quat_xyzw)``, validated, rejections counted.
 
-Works on geometry_msgs/PoseStamped and TransformStamped objects (duck-typed: only their
-fields are read), so it needs the message packages but not rclpy.
+Reads geometry_msgs/PoseStamped and TransformStamped either as CDR bytes (what a raw
+subscription takes: no Python message object is built at 1 kHz) or as message objects
+(duck-typed: only their fields are read), so it needs neither rclpy nor a simulation.
 """
 
 from __future__ import annotations
 
-import math
+import struct
 from collections import Counter
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-__all__ = ["ToolPoseSample", "PoseValidator", "REJECT_NON_FINITE", "REJECT_QUATERNION"]
+__all__ = ["ToolPoseSample", "PoseMessage", "PoseValidator", "decode_pose_stamped",
+           "decode_transform_stamped", "POSE_DECODERS", "REJECT_NON_FINITE",
+           "REJECT_QUATERNION", "REJECT_MALFORMED", "REJECT_FRAME", "REJECT_BACKWARDS",
+           "REJECT_DUPLICATE"]
 
 REJECT_NON_FINITE = "non_finite"
 REJECT_QUATERNION = "non_unit_quaternion"
+REJECT_MALFORMED = "malformed"
+REJECT_FRAME = "wrong_frame"
+REJECT_BACKWARDS = "stamp_backwards"
+REJECT_DUPLICATE = "stamp_duplicate"
 
 
 class ToolPoseSample(NamedTuple):
-    """``stamp_s`` [s], ``position`` [m] (3,) float64, ``quat_xyzw`` unit (4,) float64."""
+    """``stamp_s`` [s], ``position`` [m] (3,) float64, ``quat_xyzw`` unit (4,) float64;
+    ``stamp_ns`` is the message's stamp as it was [ns]."""
 
     stamp_s: float
     position: np.ndarray
     quat_xyzw: np.ndarray
+    stamp_ns: int = 0
 
 
-def _stamp_s(header: Any) -> float:
-    return header.stamp.sec + 1e-9 * header.stamp.nanosec
+class PoseMessage(NamedTuple):
+    """The fields of a pose message that the node uses, as decoded (nothing checked yet)."""
+
+    stamp_ns: int
+    frame_id: str
+    position: tuple[float, float, float]
+    quat_xyzw: tuple[float, float, float, float]
+
+
+def _decoder(skip_child_frame: bool) -> Callable[[bytes], PoseMessage]:
+    def decode(data: bytes) -> PoseMessage:
+        """CDR bytes (either byte order) -> fields; ValueError when they are not the type's."""
+        try:
+            kind = data[1]
+            if data[0] != 0 or kind not in (0, 1):
+                raise ValueError(f"unknown CDR encapsulation {bytes(data[:2])!r}")
+            order = "<" if kind == 1 else ">"
+            sec, nanosec, length = struct.unpack_from(order + "iII", data, 4)
+            end = 16 + length
+            frame_id = bytes(data[16:end - 1]).decode("utf-8")
+            if skip_child_frame:  # TransformStamped.child_frame_id, the tool's frame
+                start = 4 + (end - 4 + 3) // 4 * 4
+                (length,) = struct.unpack_from(order + "I", data, start)
+                end = start + 4 + length
+            start = 4 + (end - 4 + 7) // 8 * 8  # doubles align to 8 after the encapsulation
+            values = struct.unpack_from(order + "7d", data, start)
+            if start + 56 != len(data) or length == 0 or nanosec >= 1_000_000_000:
+                raise ValueError("size or stamp does not match the message type")
+        except (IndexError, struct.error, UnicodeDecodeError) as exc:
+            raise ValueError(f"malformed message: {exc}") from None
+        return PoseMessage(sec * 1_000_000_000 + nanosec, frame_id, values[:3], values[3:])
+    return decode
+
+
+decode_pose_stamped = _decoder(skip_child_frame=False)
+decode_pose_stamped.__doc__ = "geometry_msgs/PoseStamped CDR bytes -> PoseMessage."
+decode_transform_stamped = _decoder(skip_child_frame=True)
+decode_transform_stamped.__doc__ = ("geometry_msgs/TransformStamped CDR bytes -> PoseMessage "
+                                    "(header frame, translation, rotation).")
+#: The pose input types the node takes, by the name of the ``pose_type`` parameter.
+POSE_DECODERS = {"PoseStamped": decode_pose_stamped,
+                 "TransformStamped": decode_transform_stamped}
 
 
 class PoseValidator:
-    """Converts pose messages, rejecting non-finite values and non-unit quaternions.
+    """Checks pose messages and counts what it rejects, by reason (``REJECT_*``).
+
+    Rejected: bytes that are not the message type; non-finite values; quaternions farther
+    than ``quaternion_tolerance`` from unit length (a broken driver, not round-off; closer
+    ones are normalised); a ``frame_id`` other than ``frame_id`` (when given); a stamp
+    before the last accepted one, or equal to it (a driver replaying or repeating itself:
+    the blade would sweep backwards in time).
 
     Args:
-        quaternion_tolerance: largest accepted | |q| - 1 |; accepted quaternions are
-            normalised, others rejected (a quaternion that far off is a broken driver,
-            not round-off).
+        quaternion_tolerance: largest accepted | |q| - 1 |, > 0.
+        frame_id: the frame poses must be in; None accepts any.
 
-    ``rejected`` counts rejections by reason (``REJECT_*``); ``accepted`` counts the rest.
+    ``accepted`` counts accepted poses and ``rejected`` the others by reason.
     """
 
-    def __init__(self, quaternion_tolerance: float = 1e-2):
+    def __init__(self, quaternion_tolerance: float = 1e-2, frame_id: str | None = None):
         if not quaternion_tolerance > 0:
             raise ValueError(f"quaternion_tolerance must be > 0, got {quaternion_tolerance!r}")
         self.quaternion_tolerance = quaternion_tolerance
+        self.frame_id = frame_id
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
+        self._last_stamp_ns: int | None = None
+
+    def restart(self) -> None:
+        """Forgets the last stamp (after a reset, a new stream may start at any time)."""
+        self._last_stamp_ns = None
+
+    def from_cdr(self, data: bytes, decode: Callable[[bytes], PoseMessage]) -> \
+            ToolPoseSample | None:
+        """Serialized message -> sample, or None (counted) when it is rejected."""
+        try:
+            msg = decode(data)
+        except ValueError:
+            self.rejected[REJECT_MALFORMED] += 1
+            return None
+        return self.check(msg)
 
     def from_pose_stamped(self, msg: Any) -> ToolPoseSample | None:
-        """geometry_msgs/PoseStamped -> sample, or None (counted) when it is rejected."""
+        """geometry_msgs/PoseStamped object -> sample, or None (counted)."""
         p, q = msg.pose.position, msg.pose.orientation
-        return self._check(_stamp_s(msg.header), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
+        return self.check(PoseMessage(_stamp_ns(msg.header), msg.header.frame_id,
+                                      (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)))
 
     def from_transform_stamped(self, msg: Any) -> ToolPoseSample | None:
-        """geometry_msgs/TransformStamped -> sample (translation, rotation), or None."""
+        """geometry_msgs/TransformStamped object -> sample (translation, rotation), or None."""
         t, q = msg.transform.translation, msg.transform.rotation
-        return self._check(_stamp_s(msg.header), (t.x, t.y, t.z), (q.x, q.y, q.z, q.w))
+        return self.check(PoseMessage(_stamp_ns(msg.header), msg.header.frame_id,
+                                      (t.x, t.y, t.z), (q.x, q.y, q.z, q.w)))
 
-    def _check(self, stamp_s: float, position: tuple, quat: tuple) -> ToolPoseSample | None:
-        p = np.array(position, dtype=np.float64)
-        q = np.array(quat, dtype=np.float64)
-        if not (np.isfinite(p).all() and np.isfinite(q).all() and math.isfinite(stamp_s)):
-            self.rejected[REJECT_NON_FINITE] += 1
-            return None
+    def check(self, msg: PoseMessage) -> ToolPoseSample | None:
+        """Decoded fields -> sample, or None (counted) when they are rejected."""
+        p = np.array(msg.position, dtype=np.float64)
+        q = np.array(msg.quat_xyzw, dtype=np.float64)
+        if not (np.isfinite(p).all() and np.isfinite(q).all()):
+            return self._reject(REJECT_NON_FINITE)
         norm = float(np.sqrt(q @ q))
-        if abs(norm - 1.0) > self.quaternion_tolerance:
-            self.rejected[REJECT_QUATERNION] += 1
-            return None
+        if not abs(norm - 1.0) <= self.quaternion_tolerance:
+            return self._reject(REJECT_QUATERNION)
+        if self.frame_id is not None and msg.frame_id != self.frame_id:
+            return self._reject(REJECT_FRAME)
+        if self._last_stamp_ns is not None and msg.stamp_ns <= self._last_stamp_ns:
+            return self._reject(REJECT_DUPLICATE if msg.stamp_ns == self._last_stamp_ns
+                                else REJECT_BACKWARDS)
+        self._last_stamp_ns = msg.stamp_ns
         self.accepted += 1
-        return ToolPoseSample(stamp_s, p, q / norm)
+        return ToolPoseSample(msg.stamp_ns * 1e-9, p, q / norm, msg.stamp_ns)
+
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] += 1
+        return None
+
+
+def _stamp_ns(header: Any) -> int:
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+

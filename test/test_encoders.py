@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, KeyValue
 from diagnostic_msgs.msg import DiagnosticStatus as RosStatus
-from geometry_msgs.msg import Point
+from geometry_msgs.msg import Point, WrenchStamped
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
@@ -17,7 +17,8 @@ from shape_msgs.msg import Mesh, MeshTriangle
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
 
-from msg_adapters import DiagnosticStatus, encode_diagnostics, encode_marker_triangles, encode_mesh
+from msg_adapters import (DiagnosticStatus, encode_diagnostics, encode_marker_triangles,
+                          encode_mesh, encode_wrench_stamped)
 from msg_adapters.cdr import CdrWriter
 
 
@@ -125,3 +126,19 @@ def test_diagnostics_bytes_match_rclpy(items, frame_id, stamp_ns):
     with pytest.MonkeyPatch.context() as mp:
         assert_same_cdr(serialize_message(ref),
                         lambda: encode_diagnostics(ours, stamp_ns=stamp_ns, frame_id=frame_id), mp)
+
+
+@settings(max_examples=40, deadline=None)
+@given(values=st.lists(st.floats(allow_nan=False, width=64), min_size=6, max_size=6),
+       frame_id=texts, stamp_ns=stamps)
+def test_wrench_stamped_bytes_match_rclpy(values, frame_id, stamp_ns):
+    ref = WrenchStamped()
+    ref.header.frame_id = frame_id
+    ref.header.stamp.sec, ref.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+    f, t = ref.wrench.force, ref.wrench.torque
+    f.x, f.y, f.z, t.x, t.y, t.z = values
+    with pytest.MonkeyPatch.context() as mp:
+        assert_same_cdr(serialize_message(ref), lambda: encode_wrench_stamped(
+            values[:3], values[3:], stamp_ns=stamp_ns, frame_id=frame_id), mp)
+    assert deserialize_message(encode_wrench_stamped(values[:3], values[3:], stamp_ns=stamp_ns,
+                                                     frame_id=frame_id), WrenchStamped) == ref
