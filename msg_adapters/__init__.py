@@ -5,9 +5,9 @@ Holds no simulation state; imports message packages but never rclpy.
 
 from .encoders import (DiagnosticStatus, encode_diagnostics, encode_marker_triangles,
                        encode_mesh, encode_wrench_stamped)
-from .poses import (POSE_DECODERS, PoseMessage, PoseValidator, ToolPoseSample,
+from .poses import (POSE_DECODERS, LossCounter, PoseMessage, PoseValidator, ToolPoseSample,
                     decode_pose_stamped, decode_transform_stamped)
 
 __all__ = ["DiagnosticStatus", "encode_diagnostics", "encode_marker_triangles", "encode_mesh",
-           "encode_wrench_stamped", "POSE_DECODERS", "PoseMessage", "PoseValidator",
-           "ToolPoseSample", "decode_pose_stamped", "decode_transform_stamped"]
+           "encode_wrench_stamped", "LossCounter", "POSE_DECODERS", "PoseMessage",
+           "PoseValidator", "ToolPoseSample", "decode_pose_stamped", "decode_transform_stamped"]

@@ -13,7 +13,7 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-__all__ = ["ToolPoseSample", "PoseMessage", "PoseValidator", "decode_pose_stamped",
+__all__ = ["ToolPoseSample", "PoseMessage", "PoseValidator", "LossCounter", "decode_pose_stamped",
            "decode_transform_stamped", "POSE_DECODERS", "REJECT_NON_FINITE",
            "REJECT_QUATERNION", "REJECT_MALFORMED", "REJECT_FRAME", "REJECT_BACKWARDS",
            "REJECT_DUPLICATE"]
@@ -157,3 +157,21 @@ class PoseValidator:
 def _stamp_ns(header: Any) -> int:
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
+
+
+class LossCounter:
+    """Counts messages a subscription never got, from gaps in the publisher's sequence
+    numbers (rmw message info ``publication_sequence_number``): a best-effort queue that
+    overflowed in a burst, or a lossy link. One publisher per topic, as a device driver is;
+    a number that goes back (a new or restarted publisher) starts counting afresh."""
+
+    def __init__(self):
+        self.lost = 0
+        self._last: int | None = None
+
+    def receive(self, sequence_number: int | None) -> None:
+        if not sequence_number:  # 0 or None: the middleware does not number its messages
+            return
+        if self._last is not None and sequence_number > self._last:
+            self.lost += sequence_number - self._last - 1
+        self._last = sequence_number

@@ -9,7 +9,7 @@ whatever the delivery timing, the machine's speed or a replay factor.
 
 from __future__ import annotations
 
-from typing import Generic, Iterator, TypeVar
+from typing import Generic, TypeVar
 
 __all__ = ["StampFrames"]
 
@@ -40,7 +40,7 @@ class StampFrames(Generic[Pose]):
         self._last: int | None = None
 
     def push(self, stamp_ns: int, pose: Pose) -> None:
-        """Adds a pose; frames it completes become available from :meth:`ready`."""
+        """Adds a pose; frames it completes become available from :meth:`next_frame`."""
         if self._last is not None and stamp_ns <= self._last:
             raise ValueError(f"stamps must increase: {stamp_ns} after {self._last} ns")
         if self._last is not None and stamp_ns - self._last > self.max_gap_ns:
@@ -55,10 +55,10 @@ class StampFrames(Generic[Pose]):
             self._frame += 1
         self._open.append(pose)
 
-    def ready(self) -> Iterator[list[Pose]]:
-        """The completed frames in order, each the list of its poses (possibly empty)."""
-        while self._closed:
-            yield self._closed.pop(0)
+    def next_frame(self) -> list[Pose] | None:
+        """The oldest completed frame, the list of its poses (possibly empty); None when no
+        frame is complete."""
+        return self._closed.pop(0) if self._closed else None
 
     def close(self) -> None:
         """Ends the stream (it went stale): the open frame is completed as it is, and the

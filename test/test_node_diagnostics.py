@@ -1,10 +1,12 @@
 """The node's diagnostics, in process: counts, stage timings, WARN on missed budgets."""
 
+import itertools
 import time
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
+from rclpy.serialization import serialize_message
 
 from surgical_cut.ros.node import SurgicalCutNode
 
@@ -30,20 +32,30 @@ def node(rclpy_context, tmp_path):
     n.destroy_node()
 
 
+_stamps = itertools.count(1)
+
+
 def _pose(x, qw=1.0):
-    """A pose above the tissue: the blade sweeps nothing."""
+    """A pose above the tissue (the blade sweeps nothing), 1 ms after the last one."""
     m = PoseStamped()
+    m.header.frame_id = "tissue"
+    m.header.stamp.nanosec = 1_000_000 * next(_stamps)
     m.pose.position.x = x
     m.pose.position.z = 0.1
     m.pose.orientation.w = qw
     return m
 
 
+def _send(node, msg):
+    """What the subscription hands the node: the message's bytes and its rmw info."""
+    node._on_pose(serialize_message(msg), {})
+
+
 def test_status_counts_poses_and_reports_stages(node):
     for k in range(5):
-        node._on_pose(_pose(0.001 * k))
-    node._on_pose(_pose(0.0, qw=float("nan")))
-    node._on_pose(_pose(0.0, qw=3.0))
+        _send(node, _pose(0.001 * k))
+    _send(node, _pose(0.0, qw=float("nan")))
+    _send(node, _pose(0.0, qw=3.0))
     node._on_frame()
     node._on_frame()
     status = node.diagnostic_status()
@@ -61,7 +73,7 @@ def test_status_counts_what_the_blade_cut(node):
     for y in np.linspace(-0.03, 0.0, 40):  # the blade enters the side
         m = _pose(0.0)
         m.pose.position.y, m.pose.position.z = y, 0.0
-        node._on_pose(m)
+        _send(node, m)
     node._on_frame()
     values = dict(node.diagnostic_status().values)
     assert int(values["cut_edges"]) > 0

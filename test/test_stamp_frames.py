@@ -9,15 +9,22 @@ from surgical_cut.transforms import RigidTransform
 MS = 1_000_000
 
 
+def _ready(grid):
+    frames = []
+    while (frame := grid.next_frame()) is not None:
+        frames.append(frame)
+    return frames
+
+
 def _frames(stamps, chunks, gap=100 * MS):
     """All frames of ``stamps`` delivered in ``chunks`` pieces, then closed."""
     grid, frames = StampFrames(period_ns=16 * MS, max_gap_ns=gap), []
     for part in np.array_split(np.asarray(stamps), chunks):
         for s in part:
             grid.push(int(s), int(s))
-        frames += list(grid.ready())
+        frames += _ready(grid)
     grid.close()
-    return frames + list(grid.ready())
+    return frames + _ready(grid)
 
 
 def test_same_stamps_make_the_same_frames_however_they_are_delivered():
@@ -36,9 +43,9 @@ def test_a_frame_is_ready_only_once_a_later_stamp_arrives():
     grid = StampFrames(period_ns=16 * MS, max_gap_ns=100 * MS)
     grid.push(0, "a")
     grid.push(15 * MS, "b")
-    assert list(grid.ready()) == [] and grid.open
+    assert grid.next_frame() is None and grid.open
     grid.push(40 * MS, "c")  # closes frame 0 and the empty frame 1
-    assert list(grid.ready()) == [["a", "b"], []]
+    assert _ready(grid) == [["a", "b"], []]
 
 
 def test_a_long_gap_starts_a_new_grid_instead_of_empty_frames():

@@ -66,13 +66,15 @@ class FakeToolNode(Node):
         self.publisher = self.create_publisher(PoseStamped, p["topic"], FAKE_TOOL_QOS)
         self.published = 0
 
-    def run(self) -> int:
-        """Publishes until the duration is over (or shutdown); returns the number published."""
+    def run(self, stopped=lambda: False) -> int:
+        """Publishes until the duration is over (or ``stopped()``); returns the number
+        published."""
         self.get_logger().info(
             f"{self.trajectory.name} for {self.duration:.2f} s at {self.rate:g} Hz on "
             f"{self.publisher.topic_name}")
         deadline = time.monotonic() + self.wait_for_subscriber
-        while self.publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+        while self.publisher.get_subscription_count() == 0 and time.monotonic() < deadline \
+                and not stopped():
             time.sleep(0.01)
         period = 1.0 / self.rate
         n_lead = int(self.lead_in * self.rate)
@@ -80,7 +82,7 @@ class FakeToolNode(Node):
         start = time.monotonic()
         msg = PoseStamped()
         msg.header.frame_id = self.frame_id
-        while self.published < n_total and rclpy.ok(context=self.context):
+        while self.published < n_total and rclpy.ok(context=self.context) and not stopped():
             due = min(n_total, int((time.monotonic() - start) / period) + 1)
             k = np.arange(self.published, due)
             positions, quats = self.trajectory.pose(np.maximum(k - n_lead, 0) * period)

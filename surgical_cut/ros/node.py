@@ -1,8 +1,10 @@
-"""surgical_cut_node: tool poses in, deformed tissue surface, diagnostics out.
+"""surgical_cut_node: tool poses in; deformed tissue surface, contact wrench, diagnostics out.
 
-Topics, QoS and parameters are listed in README.md ("ROS interface"). The pose callback only
-validates and queues; a timer at ``frame_rate`` steps the simulation and publishes the
-surface (when it changed) as CDR bytes encoded straight from arrays.
+Topics, QoS and parameters are listed in README.md ("ROS interface"). Poses arrive raw (CDR
+bytes, decoded without building message objects); the pose callback only validates and
+queues. Frames run on the wall clock (a timer at ``frame_rate``) or on the poses' own
+stamps (``frame_clock: stamps``: the same poses give the same frames, so a replay is exact),
+and publish the surface (when it changed) as CDR bytes encoded straight from arrays.
 """
 
 from __future__ import annotations
@@ -16,43 +18,74 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
 from shape_msgs.msg import Mesh
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 
-from msg_adapters import (DiagnosticStatus, PoseValidator, encode_diagnostics,
-                          encode_marker_triangles, encode_mesh)
+from msg_adapters import (POSE_DECODERS, DiagnosticStatus, LossCounter, PoseValidator,
+                          encode_diagnostics, encode_marker_triangles, encode_mesh,
+                          encode_wrench_stamped)
 from surgical_cut import Simulation, default_scene_path, load_scene
 from surgical_cut.simulation import STAGES
+from surgical_cut.stamp_frames import StampFrames
 from surgical_cut.timing import summarize
+from surgical_cut.transforms import RigidTransform
 
+from .bag import BagWriter
 from .console import run_node
-from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS
+from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS, WRENCH_QOS
 
 TISSUE_RGBA = (0.86, 0.48, 0.44, 1.0)
 CUT_RGBA = (0.55, 0.10, 0.12, 1.0)  # vertices of cut walls, so RViz shows where it was cut
 #: Stages of one timer callback in order: the simulation's, then the node's own.
 FRAME_STAGES = STAGES + ("encode", "publish", "frame")
 DEVICES_HELP = "'auto' (CUDA when present, else CPU), 'cpu' or 'cuda:N'"
+POSE_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
+FRAME_CLOCKS = ("wall", "stamps")
+#: How often the node looks for complete frames when they run on the poses' stamps [s].
+STAMPS_POLL_S = 0.005
+#: Longest run of stamps frames in one timer callback [s].
+STAMPS_BATCH_S = 0.5
+IDENTITY = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
 
 
 class ParameterValueError(ValueError):
     """A node parameter with a value the node cannot use; the message says why."""
 
 
-def _number(name: str, low: float, high: float):
-    """Check of a number parameter in (low, high]; integers are accepted (``-p rate:=30``)."""
+def _number(name: str, low: float, high: float, low_included: bool = False):
+    """Check of a number parameter in (low, high] (or [low, high]); integers are accepted
+    (``-p rate:=30``)."""
     def check(value) -> str | None:
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value) or not low < value <= high:
-            return f"{name} must be a number in ({low:g}, {high:g}], got {value!r}"
+                or not math.isfinite(value) or not (low <= value if low_included
+                                                    else low < value) or not value <= high:
+            return (f"{name} must be a number in {'[' if low_included else '('}{low:g}, "
+                    f"{high:g}], got {value!r}")
         return None
     return check
+
+
+def _choice(name: str, choices):
+    def check(value) -> str | None:
+        if value not in choices:
+            return f"{name} must be one of {', '.join(choices)}, got {value!r}"
+        return None
+    return check
+
+
+def _check_transform(value) -> str | None:
+    try:
+        RigidTransform(value[:3], value[3:])
+    except (TypeError, ValueError) as exc:
+        return f"pose_frame_transform must be [x, y, z, qx, qy, qz, qw]: {exc}"
+    if len(value) != 7:
+        return f"pose_frame_transform must have 7 values, got {len(value)}"
+    return None
 
 
 def _text(name: str):
@@ -60,6 +93,12 @@ def _text(name: str):
         if not isinstance(value, str) or not value.strip():
             return f"{name} must be a non-empty string, got {value!r}"
         return None
+    return check
+
+
+def _optional_text(name: str):
+    def check(value) -> str | None:
+        return None if isinstance(value, str) else f"{name} must be a string, got {value!r}"
     return check
 
 
@@ -97,15 +136,37 @@ class SurgicalCutNode(Node):
              _number("diagnostics_period", 0.0, 60.0)),
             ("summary_file", "", True,
              "If set, a JSON timing summary of the whole run is written there at shutdown",
-             lambda value: None if isinstance(value, str) else "summary_file must be a string"),
+             _optional_text("summary_file")),
+            ("pose_type", "PoseStamped", True,
+             "Pose input message: PoseStamped, or TransformStamped (older CRTK drivers)",
+             _choice("pose_type", tuple(POSE_TYPES))),
+            ("pose_frame_id", "", True,
+             "Frame the poses are in ('' for frame_id); poses in other frames are rejected",
+             _optional_text("pose_frame_id")),
+            ("pose_frame_transform", IDENTITY, True,
+             "Pose of pose_frame_id in frame_id: x y z [m], qx qy qz qw", _check_transform),
+            ("stale_timeout", 0.25, True,
+             "Seconds without a pose after which the stream is stale and the tool held",
+             _number("stale_timeout", 0.0, 60.0)),
+            ("wrench_topic", "tool/servo_cf", True, "Contact wrench output (WrenchStamped)",
+             _text("wrench_topic")),
+            ("wrench_rate", 0.0, True,
+             "Wrenches per second [Hz], in [0, 10000]; 0: one per accepted pose",
+             _number("wrench_rate", 0.0, 10000.0, low_included=True)),
+            ("frame_clock", "wall", True,
+             "wall: frames at frame_rate of wall time; stamps: frames of 1/frame_rate of the "
+             "poses' stamps (exact replays)", _choice("frame_clock", FRAME_CLOCKS)),
+            ("record_bag", "", True,
+             "If set, the node's inputs and outputs are recorded into this new bag folder",
+             _optional_text("record_bag")),
         ]
         self._checks = {}
         for name, default, read_only, text, check in params:
-            is_number = isinstance(default, float)
+            dynamic = not isinstance(default, str)  # numbers: ints or floats; the transform
             self.declare_parameter(name, default, ParameterDescriptor(
                 name=name, description=text, read_only=read_only,
-                type=ParameterType.PARAMETER_NOT_SET if is_number else string,
-                dynamic_typing=is_number))
+                type=ParameterType.PARAMETER_NOT_SET if dynamic else string,
+                dynamic_typing=dynamic))
             self._checks[name] = check
         p = {name: self.get_parameter(name).value for name in self._checks}
         for name, check in self._checks.items():
@@ -121,19 +182,42 @@ class SurgicalCutNode(Node):
             self.sim = Simulation(self.scene, device=p["device"])
         except ValueError as exc:
             raise ParameterValueError(str(exc)) from None
-        self.poses = PoseValidator(float(p["quaternion_tolerance"]))
+        self.pose_frame_id = p["pose_frame_id"] or self.frame_id
+        transform = RigidTransform(p["pose_frame_transform"][:3], p["pose_frame_transform"][3:])
+        if self.pose_frame_id == self.frame_id and not transform.is_identity:
+            raise ParameterValueError(
+                "pose_frame_transform is set but pose_frame_id is the tissue's frame "
+                f"{self.frame_id!r}: name the frame the transform comes from")
+        self.pose_frame = None if transform.is_identity else transform
+        self.pose_type = p["pose_type"]
+        self._decode = POSE_DECODERS[self.pose_type]
+        self.poses = PoseValidator(float(p["quaternion_tolerance"]), self.pose_frame_id)
+        self.lost = LossCounter()
         self.summary_file = p["summary_file"]
+        self.stale_timeout = float(p["stale_timeout"])
+        self.frame_clock = p["frame_clock"]
 
         self.surface_pub = self.create_publisher(Marker, p["surface_topic"], SURFACE_QOS)
         self.mesh_pub = self.create_publisher(Mesh, p["mesh_topic"], SURFACE_QOS)
+        self.wrench_pub = self.create_publisher(WrenchStamped, p["wrench_topic"], WRENCH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self._pose_sub = self.create_subscription(PoseStamped, p["pose_topic"], self._on_pose,
-                                                  POSE_QOS)
+        self._pose_sub = self.create_subscription(POSE_TYPES[self.pose_type], p["pose_topic"],
+                                                  self._on_pose, POSE_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
+        self.bag = self._open_bag(p) if p["record_bag"] else None
 
         self.frame_rate = float(p["frame_rate"])
-        self._frame_timer = self.create_timer(1.0 / self.frame_rate, self._on_frame)
+        self._frames = StampFrames(self._period_ns(), max_gap_ns=int(self.stale_timeout * 1e9))
+        self._frame_timer = self._create_frame_timer()
+        self.wrench_rate = float(p["wrench_rate"])
+        if self.wrench_rate > 0:
+            self.create_timer(1.0 / self.wrench_rate, self._publish_latest_wrench)
         self.create_timer(float(p["diagnostics_period"]), self._publish_diagnostics)
+        self._last_pose_ns: int | None = None  # stamp of the newest accepted pose
+        self._surface_stamp_ns: int | None = None  # ... of those the simulation has taken
+        self._last_pose_wall = None  # monotonic time the newest accepted pose came
+        self.stale = False
+        self.stale_events = self.bursts = self.wrenches = 0
 
         self._window: dict[str, list[float]] = defaultdict(list)  # since the last diagnostics
         self._window_start = time.monotonic()
@@ -163,18 +247,84 @@ class SurgicalCutNode(Node):
                 self.frame_rate = float(param.value)
                 self._frame_timer.cancel()
                 self.destroy_timer(self._frame_timer)
-                self._frame_timer = self.create_timer(1.0 / self.frame_rate, self._on_frame)
+                self._frames.close()  # the open frame ends at the old period; a new grid
+                self._frames.period_ns = self._period_ns()
+                self._frame_timer = self._create_frame_timer()
+
+    def _period_ns(self) -> int:
+        return int(round(1e9 / self.frame_rate))
+
+    def _create_frame_timer(self):
+        period = 1.0 / self.frame_rate if self.frame_clock == "wall" else \
+            min(STAMPS_POLL_S, 1.0 / self.frame_rate)
+        return self.create_timer(period, self._on_frame)
+
+    def _open_bag(self, p) -> BagWriter:
+        """The node's own session bag: every pose message it received (as it came, rejected
+        ones too, so a replay meets the same input) and everything it published."""
+        try:
+            bag = BagWriter(p["record_bag"])
+        except ValueError as exc:
+            raise ParameterValueError(f"record_bag: {exc}") from None
+        for pub_or_sub, msgtype, qos in [
+                (self._pose_sub, f"geometry_msgs/msg/{self.pose_type}", POSE_QOS),
+                (self.surface_pub, "visualization_msgs/msg/Marker", SURFACE_QOS),
+                (self.mesh_pub, "shape_msgs/msg/Mesh", SURFACE_QOS),
+                (self.wrench_pub, "geometry_msgs/msg/WrenchStamped", WRENCH_QOS),
+                (self.diag_pub, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS)]:
+            bag.add_topic(pub_or_sub.topic_name, msgtype, [qos])
+        return bag
+
+    def _publish(self, publisher, data: bytes) -> None:
+        publisher.publish(data)
+        if self.bag is not None:
+            self.bag.write(publisher.topic_name, self.get_clock().now().nanoseconds, data)
 
     # -- callbacks ---------------------------------------------------------------------------
 
-    def _on_pose(self, msg: PoseStamped) -> None:
-        sample = self.poses.from_pose_stamped(msg)
-        if sample is not None:
-            self.sim.push_tool_pose(*sample)
-            self._window_poses += 1
+    def _on_pose(self, data: bytes, info: dict) -> None:
+        """One pose message as it came (CDR bytes) with its rmw message info."""
+        if self.bag is not None:
+            self.bag.write(self._pose_sub.topic_name, self.get_clock().now().nanoseconds, data)
+        self.lost.receive(info.get("publication_sequence_number"))
+        sample = self.poses.from_cdr(data, self._decode)
+        if sample is None:
+            return
+        if self.pose_frame is not None:
+            position, quat = self.pose_frame.apply(sample.position, sample.quat_xyzw)
+            sample = sample._replace(position=position, quat_xyzw=quat)
+        self._last_pose_ns = sample.stamp_ns
+        self._last_pose_wall = time.monotonic()
+        if self.stale:
+            self.stale = False
+            self.get_logger().info("tool stream is live again")
+        if self.frame_clock == "wall":
+            self.sim.push_tool_pose(sample.stamp_s, sample.position, sample.quat_xyzw)
+        else:
+            self._frames.push(sample.stamp_ns, sample)
+        self._window_poses += 1
+        if self.wrench_rate == 0:
+            self._publish_wrench(sample.stamp_ns)
+
+    def _publish_wrench(self, stamp_ns: int) -> None:
+        """The tissue's latest force on the tool [N] and torque about the tool tip [N m],
+        in the frame the poses come in, stamped with the pose it answers."""
+        force, torque = self.sim.contact_wrench()
+        if self.pose_frame is not None:
+            force, torque = self.pose_frame.to_frame(force), self.pose_frame.to_frame(torque)
+        self._publish(self.wrench_pub, encode_wrench_stamped(
+            force, torque, stamp_ns=stamp_ns, frame_id=self.pose_frame_id))
+        self.wrenches += 1
+
+    def _publish_latest_wrench(self) -> None:
+        if self._last_pose_ns is not None:
+            self._publish_wrench(self._last_pose_ns)
 
     def _on_reset(self, request, response):
         self.sim.reset()
+        self.poses.restart()
+        self._frames.restart()
+        self._surface_stamp_ns = None
         response.success, response.message = True, "tissue reset to its rest shape"
         self.get_logger().info(response.message)
         return response
@@ -182,16 +332,56 @@ class SurgicalCutNode(Node):
     def _drain_poses(self) -> None:
         """Takes every pose waiting in the subscription's queue. The executor takes one
         message per subscription between timer callbacks, so a frame longer than the input's
-        period would otherwise see one pose per frame and the queue would overflow."""
-        sub = self._pose_sub
+        period would otherwise see one pose per frame and the queue would overflow. A full
+        queue counts as a burst (poses may have been lost: ``lost`` counts them)."""
+        sub, n = self._pose_sub, 0
         with sub.handle:
             while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                self._on_pose(taken[0])
+                self._on_pose(*taken)
+                n += 1
+        self.bursts += n >= POSE_QOS.depth
+
+    def _check_stale(self) -> None:
+        """A stream silent for ``stale_timeout`` is stale: the tool is held where it was
+        (the simulation gets no new pose) and a frame waiting for more poses is run."""
+        if self._last_pose_wall is None or self.stale or \
+                time.monotonic() - self._last_pose_wall <= self.stale_timeout:
+            return
+        self.stale = True
+        self.stale_events += 1
+        self._frames.close()
+        self.get_logger().warning(f"tool stream stale (no pose for {self.stale_timeout:g} s): "
+                                  "the tool is held still")
 
     def _on_frame(self) -> None:
         start = time.perf_counter()
         self._drain_poses()
+        self._check_stale()
+        if self.frame_clock == "wall":
+            self._run_frame(start, [])
+            return
+        # Every complete frame, taking new poses between them (a node slower than the stream
+        # would overflow the queue), for at most STAMPS_BATCH_S so that the diagnostics and
+        # the reset service still get their turn.
+        begin = start
+        while (poses := self._frames.next_frame()) is not None:
+            for pose in poses:
+                self.sim.push_tool_pose(pose.stamp_s, pose.position, pose.quat_xyzw)
+            self._run_frame(start, poses)
+            self._drain_poses()
+            start = time.perf_counter()
+            if start - begin > STAMPS_BATCH_S:
+                return
+
+    def _run_frame(self, start: float, poses) -> None:
+        """One simulation frame of 1 / ``frame_rate`` seconds, then its surface; ``poses``:
+        what a stamps frame holds (the wall clock's frames take the simulation's queue)."""
+        # the wall clock's frame takes every pose accepted so far
+        newest = self._last_pose_ns if self.frame_clock == "wall" else \
+            (poses[-1].stamp_ns if poses else None)
         stats = self.sim.step(1.0 / self.frame_rate)
+        if newest is not None:
+            self._surface_stamp_ns = newest
         timings = dict(stats.timings)
         if stats.cut is not None:
             self._cut_totals["cut_edges"] += stats.cut.new_edges
@@ -201,14 +391,15 @@ class SurgicalCutNode(Node):
             vertices, triangles = self.sim.surface()
             colors = np.tile(np.float32(TISSUE_RGBA), (len(vertices), 1))
             colors[triangles[self.sim.cut_walls()].ravel()] = CUT_RGBA
-            stamp_ns = self.get_clock().now().nanoseconds
+            stamp_ns = self._surface_stamp_ns if self._surface_stamp_ns is not None else \
+                self.get_clock().now().nanoseconds
             marker = encode_marker_triangles(vertices, triangles, stamp_ns=stamp_ns,
                                              frame_id=self.frame_id, ns="surgical_cut",
                                              color_rgba=TISSUE_RGBA, vertex_colors=colors)
             mesh = encode_mesh(vertices, triangles)
             t1 = time.perf_counter()
-            self.surface_pub.publish(marker)
-            self.mesh_pub.publish(mesh)
+            self._publish(self.surface_pub, marker)
+            self._publish(self.mesh_pub, mesh)
             timings["encode"], timings["publish"] = t1 - t0, time.perf_counter() - t1
         timings["frame"] = time.perf_counter() - start
         self.frames += 1
@@ -235,6 +426,13 @@ class SurgicalCutNode(Node):
             ("triangles", str(len(self.sim.surface()[1]))),
             ("nonmanifold_centres", str(self.sim.body.rest_surface.nonmanifold_centres)),
             ("poses_accepted", str(self.poses.accepted)),
+            ("pose_type", self.pose_type),
+            ("frame_clock", self.frame_clock),
+            ("stream", self.stream_state),
+            ("stale_events", str(self.stale_events)),
+            ("poses_lost", str(self.lost.lost)),
+            ("bursts", str(self.bursts)),
+            ("wrenches_published", str(self.wrenches)),
             ("bonds_severed", str(self.sim.occlusion.severed)),
             ("pieces", str(self.sim.solver.pieces.stats.pieces)),
             ("rigid_pieces", str(self.sim.solver.pieces.stats.rigid_pieces)),
@@ -252,11 +450,18 @@ class SurgicalCutNode(Node):
                                  f"the {budget_ms:.1f} ms budget")
         else:
             level, message = 0, f"{self._window_frames} frames within the {budget_ms:.1f} ms budget"
+        if self.stale:
+            level, message = 1, f"tool stream stale: tool held; {message}"
         return DiagnosticStatus(level, f"{self.get_name()}: simulation", message,
                                 self.sim.device, tuple(values))
 
+    @property
+    def stream_state(self) -> str:
+        """``waiting`` (no pose yet), ``live`` or ``stale`` (silent for ``stale_timeout``)."""
+        return "waiting" if self._last_pose_wall is None else "stale" if self.stale else "live"
+
     def _publish_diagnostics(self) -> None:
-        self.diag_pub.publish(encode_diagnostics(
+        self._publish(self.diag_pub, encode_diagnostics(
             [self.diagnostic_status()], stamp_ns=self.get_clock().now().nanoseconds))
         self._window.clear()
         self._window_start = time.monotonic()
@@ -278,22 +483,26 @@ class SurgicalCutNode(Node):
             "frame_rate_hz": self.frames / duration if duration > 0 else 0.0,
             "poses_accepted": self.poses.accepted,
             "poses_rejected": dict(self.poses.rejected),
+            "poses_lost": self.lost.lost,
             "triangles": int(len(self.sim.surface()[1])),
             "phyxels": self.sim.phyxel_count,
             "stages": self._summarize(self._run),
         }
 
-    def write_summary(self) -> None:
+    def close(self) -> None:
+        """At shutdown: the timing summary (if asked for) and the session bag, finished."""
         if self.summary_file:
             path = Path(self.summary_file)
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(self.timing_summary(), indent=2) + "\n")
+        if self.bag is not None:
+            self.bag.close()
 
 
 def main(args=None) -> int:
     """Console script: runs the node until Ctrl-C or SIGTERM; exits 2 for unusable settings."""
-    return run_node("surgical_cut_node", SurgicalCutNode, rclpy.spin, args,
-                    finish=SurgicalCutNode.write_summary)
+    return run_node("surgical_cut_node", SurgicalCutNode, args=args,
+                    finish=SurgicalCutNode.close)
 
 
 if __name__ == "__main__":
