@@ -26,10 +26,12 @@ setup(
     extras_require={
         # rclpy and the messages come from a ROS install in a colcon workspace, from PyPI wheels
         # in the venv that scripts/bootstrap makes.
-        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
+        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces", "rosbags"],
         "test": [
             "ros-jazzy-rclpy[fastrtps]",
             "ros-jazzy-common-interfaces",
+            "rosbags",
+            "mcap",
             "pytest",
             "pytest-timeout",
             "hypothesis",
@@ -52,6 +54,8 @@ setup(
             "surgical_cut_node = surgical_cut.ros.node:main",
             "surgical_cut_fake_tool = surgical_cut.ros.fake_tool:main",
             "surgical_cut_demo = surgical_cut.ros.main_job:main",
+            "surgical_cut_record = surgical_cut.ros.recorder:main",
+            "surgical_cut_replay = surgical_cut.ros.replay:main",
         ],
     },
 )

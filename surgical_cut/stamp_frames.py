@@ -67,6 +67,10 @@ class StampFrames(Generic[Pose]):
             self._closed.append(self._open)
         self._open, self._origin = [], None
 
+    def __len__(self) -> int:
+        """Completed frames not yet taken."""
+        return len(self._closed)
+
     @property
     def open(self) -> bool:
         """Whether a frame is waiting for more poses."""

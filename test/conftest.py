@@ -86,3 +86,38 @@ def _spin_until(node, done, timeout_s):
 @pytest.fixture
 def spin_until():
     return _spin_until
+
+
+@pytest.fixture
+def coarse_scene(tmp_path):
+    """The default scene with 10 mm phyxels (a few dozen): for tests of the node's
+    plumbing, which count and compare, and must keep frames short on a busy 2-core machine."""
+    import yaml
+
+    from surgical_cut import default_scene_path
+
+    scene = yaml.safe_load(default_scene_path().read_text())
+    scene["resolution"]["phyxel_spacing"] = 0.01
+    path = tmp_path / "coarse_scene.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    return path
+
+
+@pytest.fixture
+def make_node(rclpy_context):
+    """Builds SurgicalCutNode in this process with parameter overrides; destroys them all."""
+    from rclpy.parameter import Parameter
+
+    from surgical_cut.ros.node import SurgicalCutNode
+
+    made = []
+
+    def make(**params):
+        made.append(SurgicalCutNode(context=rclpy_context, parameter_overrides=[
+            Parameter(name, value=value) for name, value in params.items()]))
+        return made[-1]
+
+    yield make
+    for n in made:
+        n.close()
+        n.destroy_node()

@@ -8,28 +8,13 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 from rclpy.serialization import serialize_message
 
-from surgical_cut.ros.node import SurgicalCutNode
 
 
 @pytest.fixture
-def node(rclpy_context, tmp_path):
-    """The node on the default scene with coarse phyxels at 10 frames/s: these tests count,
-    they do not time, and a frame must stay inside its budget on a busy 2-core machine."""
-    import yaml
-    from rclpy.parameter import Parameter
-
-    from surgical_cut import default_scene_path
-
-    scene = yaml.safe_load(default_scene_path().read_text())
-    scene["resolution"]["phyxel_spacing"] = 0.01
-    path = tmp_path / "coarse_scene.yaml"
-    path.write_text(yaml.safe_dump(scene))
-    n = SurgicalCutNode(context=rclpy_context,
-                        parameter_overrides=[Parameter("device", value="cpu"),
-                                             Parameter("scene", value=str(path)),
-                                             Parameter("frame_rate", value=10.0)])
-    yield n
-    n.destroy_node()
+def node(make_node, coarse_scene):
+    """The node on the coarse scene at 10 frames/s: these tests count, they do not time, and
+    a frame must stay inside its budget on a busy 2-core machine."""
+    return make_node(device="cpu", scene=str(coarse_scene), frame_rate=10.0)
 
 
 _stamps = itertools.count(1)

@@ -1,10 +1,13 @@
 """surgical_cut_demo: the main job. Node + fake tool in their own processes over real DDS.
 
 Starts ``surgical_cut_node`` on a scene, waits for its first surface, runs
-``surgical_cut_fake_tool`` along a scripted cut, stops the node with SIGINT and writes into
-``--out``: ``surface.png`` (the last ``tissue/surface`` Marker received over DDS, rendered:
-the tissue on the left, the walls of the cuts alone on the right),
-``timing.json`` (the node's whole-run stage timings) and ``timing.txt`` (the same as a table).
+``surgical_cut_fake_tool`` along a scripted cut, waits until the node has simulated every
+pose, stops it with SIGINT and writes into ``--out``: ``surface.png`` (the last
+``tissue/surface`` Marker received over DDS, rendered: the tissue on the left, the walls of
+the cuts alone on the right), ``timing.json`` (the node's whole-run stage timings),
+``timing.txt`` (the same as a table) and ``session/`` (the node's session bag: every pose it
+received and everything it published; ``surgical_cut_replay`` drives a node with it again,
+to the same surface: the node runs its frames on the poses' stamps).
 Exits 0 on success, 2 for a bad scene or arguments, 1 when a process fails.
 """
 
@@ -13,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -25,6 +29,7 @@ from surgical_cut import SceneError, default_scene_path, load_scene
 from surgical_cut.trajectories import TRAJECTORIES
 
 STARTUP_TIMEOUT_S = 120.0  # first start compiles Warp kernels; later starts hit the cache
+DRAIN_TIMEOUT_S = 600.0  # how long the node may take to simulate the stream after it ended
 
 
 def _arguments(argv):
@@ -56,22 +61,37 @@ def _table(summary: dict) -> str:
 
 
 class _Listener:
-    """A third process's view of the node: the latest tissue/surface Marker, over real DDS."""
+    """A third process's view of the node over real DDS: the latest tissue/surface Marker and
+    the node's latest diagnostic values."""
 
     def __init__(self):
         import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
         from visualization_msgs.msg import Marker
 
-        from .qos import SURFACE_QOS
+        from .qos import DIAGNOSTICS_QOS, SURFACE_QOS
 
         self._rclpy = rclpy
         rclpy.init()
         self.node = rclpy.create_node("surgical_cut_demo")
         self.marker = None
+        self.status: dict[str, str] = {}
         self.node.create_subscription(Marker, "tissue/surface", self._on_marker, SURFACE_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
+                                      DIAGNOSTICS_QOS)
 
     def _on_marker(self, msg):
         self.marker = msg
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            if status.name.endswith(": simulation"):
+                self.status = {kv.key: kv.value for kv in status.values}
+
+    def node_done(self) -> bool:
+        """Whether the node has simulated every pose it took: its stream went stale (it has
+        taken all there were) and no frame waits."""
+        return self.status.get("stream") == "stale" and self.status.get("frames_queued") == "0"
 
     def spin_until(self, done, timeout_s: float) -> bool:
         end = time.monotonic() + timeout_s
@@ -127,12 +147,16 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     summary_path = out / "timing.json"
     summary_path.unlink(missing_ok=True)
+    session = out / "session"
+    shutil.rmtree(session, ignore_errors=True)  # the last run's bag: a new one replaces it
     # keep the demo's DDS traffic on this machine unless the user asked otherwise
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
     node_cmd = [sys.executable, "-m", "surgical_cut.ros.node", "--ros-args",
                 "-p", f"scene:={Path(args.scene).resolve()}", "-p", f"device:={args.device}",
-                "-p", f"frame_rate:={args.frame_rate}", "-p", f"summary_file:={summary_path}"]
+                "-p", f"frame_rate:={args.frame_rate}", "-p", f"summary_file:={summary_path}",
+                "-p", "frame_clock:=stamps", "-p", f"record_bag:={session}",
+                "-p", "diagnostics_period:=0.5"]
     tool_cmd = [sys.executable, "-m", "surgical_cut.ros.fake_tool", "--ros-args",
                 "-p", f"scene:={Path(args.scene).resolve()}", "-p", f"trajectory:={args.trajectory}",
                 "-p", f"duration:={args.duration}", "-p", f"speed:={args.speed}",
@@ -149,11 +173,16 @@ def main(argv=None) -> int:
         print(f"surgical_cut_demo: node is up; tool runs '{args.trajectory}'", flush=True)
         tool = subprocess.Popen(tool_cmd)
         listener.spin_until(lambda: tool.poll() is not None, 3600.0)
-        listener.spin_until(lambda: False, 0.5)  # the node's last frames take the last poses
         if tool.returncode != 0:
             print(f"surgical_cut_demo: error: fake tool exited with {tool.returncode}",
                   file=sys.stderr)
             return 1
+        # a node slower than real time is still simulating the stream's last frames
+        listener.status = {}
+        if not listener.spin_until(lambda: listener.node_done() or node.poll() is not None,
+                                   DRAIN_TIMEOUT_S):
+            print("surgical_cut_demo: warning: the node had not simulated every pose after "
+                  f"{DRAIN_TIMEOUT_S:g} s; stopping it", file=sys.stderr)
         node_status = _stop(node)
         if node_status != 0 or not summary_path.is_file():
             print(f"surgical_cut_demo: error: node exited with {node_status}", file=sys.stderr)
@@ -164,7 +193,8 @@ def main(argv=None) -> int:
         summary = json.loads(summary_path.read_text())
         table = _table(summary)
         (out / "timing.txt").write_text(table)
-        print(table + f"\nsurgical_cut_demo: wrote {png}, {summary_path}, {out / 'timing.txt'}")
+        print(table + f"\nsurgical_cut_demo: wrote {png}, {summary_path}, {out / 'timing.txt'}, "
+                      f"{session}/")
         return 0
     finally:
         for proc in (tool, node):

@@ -230,6 +230,7 @@ class SurgicalCutNode(Node):
             f"scene {self.scene.source} on {self.sim.device}: {len(self.sim.surface()[1])} "
             f"surface triangles, {self.frame_rate:g} frames/s; poses on "
             f"{self.resolve_topic_name(p['pose_topic'])}")
+        self._publish_surface({})  # the rest shape, for whoever joins before the first frame
 
     # -- parameters --------------------------------------------------------------------------
 
@@ -387,20 +388,7 @@ class SurgicalCutNode(Node):
             self._cut_totals["cut_edges"] += stats.cut.new_edges
             self._cut_totals["cut_edges_already_cut"] += stats.cut.already_cut
         if stats.surface_changed:
-            t0 = time.perf_counter()
-            vertices, triangles = self.sim.surface()
-            colors = np.tile(np.float32(TISSUE_RGBA), (len(vertices), 1))
-            colors[triangles[self.sim.cut_walls()].ravel()] = CUT_RGBA
-            stamp_ns = self._surface_stamp_ns if self._surface_stamp_ns is not None else \
-                self.get_clock().now().nanoseconds
-            marker = encode_marker_triangles(vertices, triangles, stamp_ns=stamp_ns,
-                                             frame_id=self.frame_id, ns="surgical_cut",
-                                             color_rgba=TISSUE_RGBA, vertex_colors=colors)
-            mesh = encode_mesh(vertices, triangles)
-            t1 = time.perf_counter()
-            self._publish(self.surface_pub, marker)
-            self._publish(self.mesh_pub, mesh)
-            timings["encode"], timings["publish"] = t1 - t0, time.perf_counter() - t1
+            self._publish_surface(timings)
         timings["frame"] = time.perf_counter() - start
         self.frames += 1
         self._window_frames += 1
@@ -409,6 +397,24 @@ class SurgicalCutNode(Node):
             self._window[stage].append(seconds)
             if self.summary_file:
                 self._run[stage].append(seconds)
+
+    def _publish_surface(self, timings: dict) -> None:
+        """The surface as a Marker and a Mesh, stamped with the newest pose it includes (the
+        node's clock before any); adds the ``encode`` and ``publish`` stages to ``timings``."""
+        t0 = time.perf_counter()
+        vertices, triangles = self.sim.surface()
+        colors = np.tile(np.float32(TISSUE_RGBA), (len(vertices), 1))
+        colors[triangles[self.sim.cut_walls()].ravel()] = CUT_RGBA
+        stamp_ns = self._surface_stamp_ns if self._surface_stamp_ns is not None else \
+            self.get_clock().now().nanoseconds
+        marker = encode_marker_triangles(vertices, triangles, stamp_ns=stamp_ns,
+                                         frame_id=self.frame_id, ns="surgical_cut",
+                                         color_rgba=TISSUE_RGBA, vertex_colors=colors)
+        mesh = encode_mesh(vertices, triangles)
+        t1 = time.perf_counter()
+        self._publish(self.surface_pub, marker)
+        self._publish(self.mesh_pub, mesh)
+        timings["encode"], timings["publish"] = t1 - t0, time.perf_counter() - t1
 
     # -- diagnostics -------------------------------------------------------------------------
 
@@ -429,6 +435,7 @@ class SurgicalCutNode(Node):
             ("pose_type", self.pose_type),
             ("frame_clock", self.frame_clock),
             ("stream", self.stream_state),
+            ("frames_queued", str(len(self._frames))),
             ("stale_events", str(self.stale_events)),
             ("poses_lost", str(self.lost.lost)),
             ("bursts", str(self.bursts)),
