@@ -4,8 +4,8 @@ Parameters (all ``--ros-args -p name:=value``): ``trajectory`` (incision, circle
 ``rate`` [Hz] (default 1000), ``speed`` [m/s] (0.02), ``depth`` [m] (0.010), ``seed`` (0),
 ``duration`` [s] (0: the trajectory's own length), ``scene`` (its tissue bounds place the
 path), ``frame_id`` ('tissue'), ``topic`` ('tool/measured_cp'), ``wait_for_subscriber`` [s]
-(10: the trajectory starts once a subscriber is matched; 0 starts at once, like a real
-device), ``lead_in`` [s] (1.0: the start pose is held that long first, while the
+(10: the trajectory starts once ``subscribers`` (1) subscribers are matched, such as the node
+and a recorder; 0 starts at once, like a real device), ``lead_in`` [s] (1.0: the start pose is held that long first, while the
 subscriber's side of DDS discovery completes, so a scripted test loses no moving poses).
 It exits 0 once the trajectory is done; poses are published on a wall-clock schedule, catching up after a stall instead
 of drifting.
@@ -37,7 +37,7 @@ class FakeToolNode(Node):
         defaults = {"trajectory": "incision", "rate": 1000.0, "speed": 0.02, "depth": 0.010,
                     "seed": 0, "duration": 0.0, "scene": str(default_scene_path()),
                     "frame_id": "tissue", "topic": "tool/measured_cp",
-                    "wait_for_subscriber": 10.0, "lead_in": 1.0}
+                    "wait_for_subscriber": 10.0, "lead_in": 1.0, "subscribers": 1}
         for name, default in defaults.items():
             number = isinstance(default, float)
             self.declare_parameter(name, default, ParameterDescriptor(
@@ -62,6 +62,7 @@ class FakeToolNode(Node):
         self.duration = float(p["duration"]) or self.trajectory.duration
         self.frame_id = p["frame_id"]
         self.wait_for_subscriber = float(p["wait_for_subscriber"])
+        self.subscribers = int(p["subscribers"])
         self.lead_in = float(p["lead_in"])
         self.publisher = self.create_publisher(PoseStamped, p["topic"], FAKE_TOOL_QOS)
         self.published = 0
@@ -73,8 +74,8 @@ class FakeToolNode(Node):
             f"{self.trajectory.name} for {self.duration:.2f} s at {self.rate:g} Hz on "
             f"{self.publisher.topic_name}")
         deadline = time.monotonic() + self.wait_for_subscriber
-        while self.publisher.get_subscription_count() == 0 and time.monotonic() < deadline \
-                and not stopped():
+        while self.publisher.get_subscription_count() < self.subscribers and \
+                time.monotonic() < deadline and not stopped():
             time.sleep(0.01)
         period = 1.0 / self.rate
         n_lead = int(self.lead_in * self.rate)

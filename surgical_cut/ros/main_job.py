@@ -178,6 +178,7 @@ def main(argv=None) -> int:
                   file=sys.stderr)
             return 1
         # a node slower than real time is still simulating the stream's last frames
+        listener.spin_until(lambda: False, 0.3)  # statuses from before the tool ended
         listener.status = {}
         if not listener.spin_until(lambda: listener.node_done() or node.poll() is not None,
                                    DRAIN_TIMEOUT_S):

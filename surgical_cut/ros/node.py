@@ -48,6 +48,9 @@ POSE_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
 FRAME_CLOCKS = ("wall", "stamps")
 #: How often the node looks for complete frames when they run on the poses' stamps [s].
 STAMPS_POLL_S = 0.005
+#: On the stamps clock, the last frame of a stream runs after this many stale_timeouts of
+#: silence.
+STAMPS_END_FACTOR = 4.0
 #: Longest run of stamps frames in one timer callback [s].
 STAMPS_BATCH_S = 0.5
 IDENTITY = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
@@ -344,13 +347,20 @@ class SurgicalCutNode(Node):
 
     def _check_stale(self) -> None:
         """A stream silent for ``stale_timeout`` is stale: the tool is held where it was
-        (the simulation gets no new pose) and a frame waiting for more poses is run."""
-        if self._last_pose_wall is None or self.stale or \
-                time.monotonic() - self._last_pose_wall <= self.stale_timeout:
+        (the simulation gets no new pose). On the stamps clock, the frame that waits for
+        more poses runs once the stream has been silent for ``STAMPS_END_FACTOR`` times
+        longer: a pause that short must not end a frame, or a replay without the pause
+        would cut the stream into other frames (a pause the stamps show, longer than
+        ``stale_timeout``, starts a new grid in both)."""
+        if self._last_pose_wall is None:
+            return
+        silent = time.monotonic() - self._last_pose_wall
+        if self._frames.open and silent > STAMPS_END_FACTOR * self.stale_timeout:
+            self._frames.close()
+        if self.stale or silent <= self.stale_timeout:
             return
         self.stale = True
         self.stale_events += 1
-        self._frames.close()
         self.get_logger().warning(f"tool stream stale (no pose for {self.stale_timeout:g} s): "
                                   "the tool is held still")
 
@@ -435,7 +445,7 @@ class SurgicalCutNode(Node):
             ("pose_type", self.pose_type),
             ("frame_clock", self.frame_clock),
             ("stream", self.stream_state),
-            ("frames_queued", str(len(self._frames))),
+            ("frames_queued", str(len(self._frames) + self._frames.open)),
             ("stale_events", str(self.stale_events)),
             ("poses_lost", str(self.lost.lost)),
             ("bursts", str(self.bursts)),
