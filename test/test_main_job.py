@@ -1,4 +1,5 @@
-"""The main job end to end: node and fake tool processes, PNG and timing summary written."""
+"""The main job end to end: node and fake tool processes, PNG, timing summary and session
+bag written; the session replays to the same surface."""
 
 import json
 import subprocess
@@ -8,6 +9,8 @@ import numpy as np
 from PIL import Image
 
 from surgical_cut import default_scene_path
+from surgical_cut.ros.bag import read_messages
+from test_sessions import Checker, _replay
 
 
 def _demo(args, env, timeout=240):
@@ -15,7 +18,8 @@ def _demo(args, env, timeout=240):
                           capture_output=True, text=True, timeout=timeout)
 
 
-def test_main_job_writes_picture_and_timing(ros_env, tmp_path):
+def test_main_job_writes_picture_timing_and_a_session_that_replays(
+        rclpy_context, ros_env, processes, spin_until, tmp_path):
     out = tmp_path / "demo"
     run = _demo(["--out", str(out), "--duration", "1.0", "--trajectory", "random"], ros_env)
     assert run.returncode == 0, run.stderr
@@ -30,6 +34,19 @@ def test_main_job_writes_picture_and_timing(ros_env, tmp_path):
     assert {"frame", "poses"} <= set(summary["stages"])
     assert "median ms" in (out / "timing.txt").read_text()
     assert "Traceback" not in run.stderr
+
+    # the session bag: every pose the node took, and its surfaces; a replay reproduces them
+    session = out / "session"
+    topics = [topic for topic, _, _, _ in read_messages(session)]
+    assert topics.count("/tool/measured_cp") == summary["poses_accepted"]
+    recorded = [d for _, _, _, d in read_messages(session, ["/tissue/mesh"])][-1]
+    checker = Checker(rclpy_context, spin_until)
+    try:
+        replayed = _replay(processes, ros_env, checker, default_scene_path(), session,
+                           tmp_path / "replay", fast=True)
+    finally:
+        checker.node.destroy_node()
+    assert replayed == recorded
 
 
 def test_main_job_reports_a_bad_scene_without_traceback(ros_env, tmp_path):
