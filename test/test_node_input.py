@@ -158,3 +158,12 @@ def test_unusable_input_parameters_are_refused_with_the_reason(make_node, base, 
 def test_record_bag_refuses_an_existing_folder(make_node, base, tmp_path):
     with pytest.raises(ParameterValueError, match="exists already"):
         make_node(**base, record_bag=str(tmp_path))
+
+
+def test_wrench_rate_sends_the_latest_wrench_at_that_rate(make_node, base, spin_until):
+    node = make_node(**base, wrench_rate=50.0)
+    _send(node, _pose(7 * MS))
+    _send(node, _pose(8 * MS))
+    assert node.wrenches == 0  # nothing per pose
+    spin_until(node, lambda: False, 0.5)
+    assert 10 <= node.wrenches <= 30  # 50 Hz for 0.5 s, whatever frames ran between
