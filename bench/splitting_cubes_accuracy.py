@@ -94,40 +94,41 @@ def _volume_error(ours: list[trimesh.Trimesh], exact: list[trimesh.Trimesh]) -> 
     return error, float(sum(mine[len(ref):]))
 
 
+def measure(shape: dict, size: float, cell: float, case: str) -> dict:
+    """One case ('initial', 'plane', 'cylinder') of a shape (scene dict, extent ``size`` [m])
+    at a cell of ``cell`` [m]: our surface against the exact boolean."""
+    d = copy.deepcopy(yaml.safe_load(default_scene_path().read_text()))
+    d["tissue"]["shape"] = shape
+    d["fixed_region"] = {"type": "none"}
+    d["resolution"] = {"phyxel_spacing": cell, "grid_cell": cell}
+    sim = Simulation(load_scene(d), device="cpu")
+    t0 = time.perf_counter()
+    _cut(sim, case)
+    seconds = time.perf_counter() - t0
+    v, t = sim.surface()
+    ours = trimesh.Trimesh(v.astype(np.float64), t, process=False)
+    pieces = [p for p in ours.split(only_watertight=False) if abs(p.volume) > 1e-9 * cell ** 3]
+    exact = [_trimesh(m) for m in _reference(shape, case)]
+    h = _hausdorff(ours, trimesh.util.concatenate(exact))
+    volume_error, extra = _volume_error(pieces, exact)
+    return {"case": case, "cells_across": round(size / cell), "cell_mm": cell * 1e3,
+            "triangles": len(t), "pieces": len(pieces), "exact_pieces": len(exact),
+            "hausdorff_cells": h / cell, "hausdorff_body": h / size,
+            "volume_error": volume_error, "extra_volume_cells": extra / cell ** 3,
+            "watertight": bool(ours.is_watertight and ours.is_winding_consistent),
+            "cut_s": seconds}
+
+
 def run() -> list[dict]:
-    base = yaml.safe_load(default_scene_path().read_text())
     rows = []
     for name, (shape, size) in SHAPES.items():
         for across in CELLS_ACROSS:
-            cell = size / across
-            d = copy.deepcopy(base)
-            d["tissue"]["shape"] = shape
-            d["fixed_region"] = {"type": "none"}
-            d["resolution"] = {"phyxel_spacing": cell, "grid_cell": cell}
-            scene = load_scene(d)
             for case in ("initial", "plane", "cylinder"):
-                sim = Simulation(scene, device="cpu")
-                t0 = time.perf_counter()
-                _cut(sim, case)
-                seconds = time.perf_counter() - t0
-                v, t = sim.surface()
-                ours = trimesh.Trimesh(v.astype(np.float64), t, process=False)
-                pieces = [p for p in ours.split(only_watertight=False)
-                          if abs(p.volume) > 1e-9 * cell ** 3]
-                exact = [_trimesh(m) for m in _reference(shape, case)]
-                h = _hausdorff(ours, trimesh.util.concatenate(exact))
-                rows.append({"shape": name, "case": case, "cells_across": across,
-                             "cell_mm": cell * 1e3, "triangles": len(t),
-                             "pieces": len(pieces), "exact_pieces": len(exact),
-                             "hausdorff_cells": h / cell, "hausdorff_body": h / size,
-                             "volume_error": _volume_error(pieces, exact)[0],
-                             "extra_volume_cells": _volume_error(pieces, exact)[1] / cell ** 3,
-                             "watertight": bool(ours.is_watertight and ours.is_winding_consistent),
-                             "cut_s": seconds})
+                rows.append({"shape": name, **measure(shape, size, size / across, case)})
                 r = rows[-1]
                 print(f"{name:6s} {case:8s} {across:3d} cells: Hausdorff {r['hausdorff_cells']:.3f} "
-                      f"cell, volume error {100 * r['volume_error']:.3f} %, {len(t)} triangles",
-                      flush=True)
+                      f"cell, volume error {100 * r['volume_error']:.3f} %, {r['triangles']} "
+                      "triangles", flush=True)
     return rows
 
 

@@ -1,0 +1,319 @@
+"""The benchmark suite: speed against accuracy, scaling, where a frame's time goes, the
+paper's scene, and the cost of publishing a big surface. One command, with a progress bar.
+
+    .venv/bin/python -m bench.suite                     # CPU: measure, then write the report
+    python -m bench.suite --device cuda:0 --measure     # on a GPU machine (no ROS needed)
+    .venv/bin/python -m bench.suite --report            # report from what is in docs/
+
+Measuring writes ``docs/benchmarks-<cpu|cuda>.json`` (the machine's name inside); the report
+(``docs/benchmarks.md`` and four PNG charts) is drawn from every such file present, so the
+GPU figures come from a real GPU run and the CPU ones from here, each labelled with its
+machine. Accuracy does not depend on the device (the same kernels): it is measured on the
+CPU, against manifold3d (cut surfaces) and scikit-fem (the cantilever).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+FRAME = 1 / 60
+RATE = 1000.0
+#: (phyxel spacing, grid cell) [m] of the speed/accuracy sweep on the default block; the
+#: default scene is DEFAULT.
+SWEEP = {"cpu": [(0.008, 0.004), (0.006, 0.003), (0.004, 0.002), (0.004, 0.004),
+                 (0.004, 0.001), (0.003, 0.0015)],
+         "cuda": [(0.008, 0.004), (0.006, 0.003), (0.004, 0.002), (0.004, 0.004),
+                  (0.004, 0.001), (0.003, 0.0015), (0.002, 0.001), (0.0015, 0.00075)]}
+#: phyxel counts of the scaling chart (the default block's proportions, cell = spacing / 2)
+SCALING = {"cpu": [1_000, 3_000, 10_000],
+           "cuda": [1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000]}
+DEFAULT = (0.004, 0.002)
+CUTTING_FRAMES = 12  # timed frames with the blade in the tissue, per configuration
+IDLE_FRAMES = 8      # timed frames right after, no poses (the body awake, settling)
+BLOCK_HEIGHT = 0.02  # [m] the default block; the cantilever is compared at the same
+#                      number of phyxels across its height
+PAPER = {"phyxels": 800, "cubes": 2400, "idle_fps": 40.0, "cutting_fps": 20.0}
+
+
+class Progress:
+    """A one-line progress bar on stderr: done/total, the current job, time so far."""
+
+    def __init__(self, total: int):
+        self.total, self.done, self.start = total, 0, time.monotonic()
+
+    def step(self, what: str) -> None:
+        width = 30
+        filled = round(width * self.done / max(self.total, 1))
+        elapsed = time.monotonic() - self.start
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} "
+                         f"{elapsed / 60:4.1f} min  {what[:60]:<60}")
+        sys.stderr.flush()
+        self.done += 1
+
+    def close(self) -> None:
+        self.step("done")
+        sys.stderr.write("\n")
+
+
+def block_scene(spacing: float, cell: float) -> dict:
+    """The default scene at another resolution (its clamped slabs at least a spacing deep)."""
+    import yaml
+
+    from surgical_cut import default_scene_path
+
+    d = yaml.safe_load(default_scene_path().read_text())
+    d["resolution"] = {"phyxel_spacing": spacing, "grid_cell": cell}
+    d["fixed_region"]["depth"] = max(d["fixed_region"]["depth"], 1.01 * spacing)
+    return d
+
+
+def spacing_for(count: int) -> float:
+    """The phyxel spacing [m] that gives about ``count`` phyxels in the default block."""
+    return float((0.06 * 0.04 * 0.02 / count) ** (1 / 3))
+
+
+def time_frames(scene_dict: dict, device: str, trajectory: str) -> dict:
+    """Frame timings by stage [ms] while the blade cuts (``trajectory`` at 20 mm/s, 1 kHz
+    poses) and right after (idle: no poses, the body settling)."""
+    import warp as wp
+
+    from msg_adapters import encode_marker_triangles, encode_mesh
+    from surgical_cut import Simulation, load_scene
+    from surgical_cut.trajectories import make_trajectory
+
+    scene = load_scene(scene_dict)
+    sim = Simulation(scene, device=device)
+    sim.step(FRAME)  # kernels loaded, the first graph captured
+    blade = float(np.linalg.norm(np.subtract(scene.tool.blade_end, scene.tool.blade_start)))
+    traj = make_trajectory(trajectory, scene.bounds, speed=0.02, blade_length=blade)
+    cutting, idle, t = [], [], 0.0
+
+    def frame(push_until: float | None) -> tuple[dict, object]:
+        nonlocal t
+        if push_until is not None:
+            for s in np.arange(t, push_until, 1 / RATE):
+                p, q = traj.pose(s)
+                sim.push_tool_pose(s, p[0], q[0])
+            t = push_until
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        stats = sim.step(FRAME)
+        wp.synchronize_device(device)
+        ms = {k: 1e3 * v for k, v in stats.timings.items()}
+        ms["frame"] = 1e3 * (time.perf_counter() - t0)
+        ms["substep_count"] = stats.solver.substeps
+        return ms, stats
+
+    while t < traj.duration and len(cutting) < CUTTING_FRAMES:
+        ms, stats = frame(t + FRAME)
+        if stats.occlusion is not None and stats.occlusion.pairs:
+            cutting.append(ms)
+    for _ in range(IDLE_FRAMES):
+        idle.append(frame(None)[0])
+    v, tri = sim.surface()
+    t0 = time.perf_counter()
+    encode_marker_triangles(v, tri, stamp_ns=0, frame_id="tissue")
+    encode_mesh(v, tri)
+    encode_ms = 1e3 * (time.perf_counter() - t0)
+    return {"phyxels": sim.phyxel_count, "edges": sim.model.edge_count,
+            "triangles": int(len(tri)), "cubes": int(sim.body.rest_surface.cells),
+            "cutting": cutting, "idle": idle, "encode_ms": encode_ms,
+            "substep_ms": 1e3 * sim.solver.stable_dt}
+
+
+def summary(frames: list[dict], key: str = "frame") -> dict:
+    values = [f[key] for f in frames if key in f]
+    if not values:
+        return {"median": None, "p95": None}
+    return {"median": statistics.median(values), "p95": float(np.percentile(values, 95))}
+
+
+def cut_error(cell: float) -> dict:
+    """The plane and cylinder cuts of the default block at ``cell`` [m] against manifold3d:
+    two-sided Hausdorff distance / block length (needs trimesh and manifold3d)."""
+    from bench.splitting_cubes_accuracy import measure as measure_cut
+
+    shape = {"type": "box", "size": [0.06, 0.04, 0.02]}
+    return {case: measure_cut(shape, 0.06, cell, case)["hausdorff_body"]
+            for case in ("plane", "cylinder")}
+
+
+def elastic_error(spacing: float, fem_tip: float, device: str) -> dict:
+    """The cantilever's tip against scikit-fem at as many phyxels across its height as the
+    default block has at ``spacing`` [m] across its own."""
+    from bench.meshless_accuracy import tip_deflection
+    from surgical_cut.reference.cantilever import Cantilever
+
+    across = max(2, round(BLOCK_HEIGHT / spacing))
+    tip = tip_deflection(Cantilever(), across, device)["tip"]
+    return {"across": across, "error": abs(tip / fem_tip - 1)}
+
+
+def paper_cell(device: str) -> tuple[float, int]:
+    """The grid cell [m] at which the default block has about the paper's 2400 splitting
+    cubes (cells the surface passes through), and that count."""
+    from surgical_cut import Simulation, load_scene
+
+    best = None
+    for cell in np.linspace(0.0015, 0.003, 7):
+        cubes = Simulation(load_scene(block_scene(0.004, float(cell))),
+                           device=device).body.rest_surface.cells
+        if best is None or abs(cubes - PAPER["cubes"]) < abs(best[1] - PAPER["cubes"]):
+            best = (float(cell), int(cubes))
+    return best
+
+
+def measure(device: str, out: Path) -> None:
+    """Runs every measurement of this device and writes them to ``out`` (JSON)."""
+    import warp as wp
+
+    from bench.machine import describe
+    from bench.meshless_speed import copy_bandwidth
+
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    kind = "cuda" if device.startswith("cuda") else "cpu"
+    sweep, counts = SWEEP[kind], SCALING[kind]
+    cells = sorted({cell for k in SWEEP for _, cell in SWEEP[k]}, reverse=True)
+    # cut errors (trimesh, manifold3d) are measured on the CPU machine for the cells of both
+    # sweeps; the cantilever runs on the measuring device
+    cpu = kind == "cpu"
+    progress = Progress(1 + cpu * len(cells) + 3 * len(sweep) + len(counts) + 1 + cpu)
+    result = {"machine": describe(), "device": device, "kind": kind,
+              "bandwidth": copy_bandwidth(device)}
+    from surgical_cut.reference.cantilever import Cantilever, fem_tip_deflection
+
+    progress.step("scikit-fem cantilever reference")
+    fem_tip = fem_tip_deflection(Cantilever(), 6)
+    if cpu:
+        result["cut_error"] = []
+        for cell in cells:
+            progress.step(f"cut error at a {cell * 1e3:g} mm cell")
+            result["cut_error"].append({"cell": cell, **cut_error(cell)})
+    result["sweep"] = []
+    for spacing, cell in sweep:
+        row = {"spacing": spacing, "cell": cell}
+        for trajectory, scene in (("incision", "default"), ("circle", "cylinder")):
+            progress.step(f"{scene} scene at {spacing * 1e3:g} / {cell * 1e3:g} mm")
+            row[scene] = time_frames(block_scene(spacing, cell), device, trajectory)
+        progress.step(f"cantilever at {spacing * 1e3:g} mm")
+        row["elastic"] = elastic_error(spacing, fem_tip, device)
+        result["sweep"].append(row)
+    result["scaling"] = []
+    for count in counts:
+        spacing = spacing_for(count)
+        progress.step(f"scaling: {count:,} phyxels")
+        try:
+            frames = time_frames(block_scene(spacing, spacing / 2), device, "incision")
+        except (MemoryError, RuntimeError) as exc:  # Warp raises RuntimeError out of memory
+            result["scaling"].append({"count": count, "error": str(exc)[:200]})
+            break
+        result["scaling"].append({"count": count, **frames})
+    progress.step("the paper's scene")
+    cell, cubes = paper_cell(device)
+    scene = block_scene(0.004, cell)
+    scene["occlusion"] = {"samples_per_side": 16}
+    result["paper"] = {"cell": cell, "cubes": cubes,
+                       **time_frames(scene, device, "incision")}
+    if cpu:
+        progress.step("publishing surfaces over DDS")
+        result["publish"] = publish_cost(device)
+    progress.close()
+    out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+def publish_cost(device: str, repeats: int = 10) -> list[dict]:
+    """Encode and publish surfaces as the node does (Marker with vertex colours + Mesh) to
+    a subscriber in a second process over DDS: the default scene's, and 327,680 triangles
+    (an icosphere subdivided 7 times). Median ms of encoding, of the two ``publish`` calls,
+    and of the Mesh's arrival there after its publish started."""
+    import os
+    import subprocess
+
+    import rclpy
+    import trimesh
+    from shape_msgs.msg import Mesh
+    from visualization_msgs.msg import Marker
+
+    from msg_adapters import encode_marker_triangles, encode_mesh
+    from surgical_cut.ros.qos import SURFACE_QOS
+
+    from surgical_cut import Simulation, default_scene_path, load_scene
+
+    sphere = trimesh.creation.icosphere(subdivisions=7, radius=0.02)
+    surfaces = [Simulation(load_scene(default_scene_path()), device=device).surface(),
+                (sphere.vertices.astype(np.float32), sphere.faces.astype(np.int32))]
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_DOMAIN_ID=str(160 + os.getpid() % 60))
+    os.environ.update(env)
+    listener = subprocess.Popen([sys.executable, "-m", "bench.surface_listener"], env=env,
+                                stdout=subprocess.PIPE, text=True)
+    rclpy.init()
+    node = rclpy.create_node("publish_bench")
+    marker_pub = node.create_publisher(Marker, "tissue/surface", SURFACE_QOS)
+    mesh_pub = node.create_publisher(Mesh, "tissue/mesh", SURFACE_QOS)
+    rows = []
+    try:
+        end = time.monotonic() + 60
+        while mesh_pub.get_subscription_count() == 0 and time.monotonic() < end:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        for v, t in surfaces:
+            colors = np.tile(np.float32([0.86, 0.48, 0.44, 1.0]), (len(v), 1))
+            encode, publish, sent = [], [], []
+            for k in range(repeats):
+                t0 = time.perf_counter()
+                marker = encode_marker_triangles(v, t, stamp_ns=k, frame_id="tissue",
+                                                 vertex_colors=colors)
+                mesh = encode_mesh(v, t)
+                t1 = time.perf_counter()
+                sent.append(time.time_ns())
+                marker_pub.publish(marker)
+                mesh_pub.publish(mesh)
+                publish.append(time.perf_counter() - t1)
+                encode.append(t1 - t0)
+                time.sleep(0.5)  # each one arrives before the next
+            rows.append({"triangles": int(len(t)), "vertices": int(len(v)),
+                         "marker_mb": len(marker) / 1e6, "mesh_mb": len(mesh) / 1e6,
+                         "encode_ms": 1e3 * statistics.median(encode),
+                         "publish_ms": 1e3 * statistics.median(publish), "sent": sent})
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        listener.terminate()
+        arrived = [int(line) for line in listener.communicate(timeout=30)[0].split()]
+    for row in rows:  # the listener printed the arrivals of both sizes in order
+        sent = row.pop("sent")
+        mine, arrived = arrived[:len(sent)], arrived[len(sent):]
+        delays = [a - s for s, a in zip(sent, mine)]
+        row["delivery_ms"] = 1e-6 * statistics.median(delays) if delays else None
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--measure", action="store_true", help="measure only (no report)")
+    ap.add_argument("--report", action="store_true", help="report only, from docs/*.json")
+    args = ap.parse_args()
+    kind = "cuda" if args.device.startswith("cuda") else "cpu"
+    if not args.report:
+        measure(args.device, DOCS / f"benchmarks-{kind}.json")
+    if not args.measure:
+        from bench.suite_report import write_report
+
+        write_report(DOCS)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

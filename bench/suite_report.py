@@ -1,0 +1,374 @@
+"""docs/benchmarks.md and its four charts, from the suite's ``docs/benchmarks-*.json``.
+
+Each JSON holds one machine's run of ``bench.suite``; every figure and table names the
+machine that measured it. Cut errors come from the CPU run (trimesh and manifold3d are not
+on the GPU machine); they do not depend on the device.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from bench.suite import DEFAULT, PAPER, summary
+
+STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface", "encode", "publish")
+CHARTS = {"pareto": "benchmarks_speed_accuracy.png", "scaling": "benchmarks_scaling.png",
+          "stages": "benchmarks_stages.png", "paper": "benchmarks_paper_scene.png"}
+GOAL_100K_MS, GOAL_1M_MS, GOAL_CPU_FPS, GOAL_FLOOR = 4.0, 33.0, 60.0, 3.0
+
+
+def _load(docs: Path) -> dict[str, dict]:
+    runs = {}
+    for kind in ("cpu", "cuda"):
+        path = docs / f"benchmarks-{kind}.json"
+        if path.is_file():
+            runs[kind] = json.loads(path.read_text())
+    return runs
+
+
+def _label(run: dict) -> str:
+    name = run["machine"].split(", GPU ")[-1] if run["kind"] == "cuda" else \
+        run["machine"].split(",")[0] + f" ({run['machine'].split(', ')[1]})"
+    return f"{run['kind'].upper()}: {name}"
+
+
+def _cut_errors(runs: dict) -> dict[float, dict]:
+    return {round(r["cell"], 6): r for r in runs.get("cpu", {}).get("cut_error", [])}
+
+
+def _pareto(points: list[tuple[float, float]]) -> list[int]:
+    """Indices of the points no other point beats in both time and error, by time."""
+    order = sorted(range(len(points)), key=lambda i: points[i])
+    front, best = [], np.inf
+    for i in order:
+        if points[i][1] < best:
+            front.append(i)
+            best = points[i][1]
+    return front
+
+
+def _sweep_points(run: dict, cuts: dict, scene: str, metric: str):
+    """(frame ms median, p95, error, label) of one run's sweep, one scene, one metric."""
+    out = []
+    for row in run["sweep"]:
+        t = summary(row[scene]["cutting"])
+        if t["median"] is None:
+            continue
+        if metric == "elastic":
+            error = row["elastic"]["error"]
+        else:
+            cut = cuts.get(round(row["cell"], 6))
+            if cut is None:
+                continue
+            error = cut["plane" if scene == "default" else "cylinder"]
+        out.append((t["median"], t["p95"], error,
+                    f"{row['spacing'] * 1e3:g}/{row['cell'] * 1e3:g}"))
+    return out
+
+
+def chart_pareto(runs: dict, docs: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    cuts = _cut_errors(runs)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2))
+    for ax, metric, title in ((axes[0], "cut", "(a) cut surface error vs manifold3d"),
+                              (axes[1], "elastic", "(b) cantilever tip error vs scikit-fem")):
+        for kind, run in runs.items():
+            for scene, marker in (("default", "o"), ("cylinder", "s")):
+                pts = _sweep_points(run, cuts, scene, metric)
+                if not pts:
+                    continue
+                x = np.array([p[0] for p in pts])
+                y = np.array([p[2] for p in pts])
+                p95 = np.array([p[1] for p in pts])
+                line = ax.errorbar(x, y, xerr=[np.zeros_like(x), p95 - x], fmt=marker,
+                                   alpha=0.75, capsize=2,
+                                   label=f"{_label(run)}, {scene} scene cutting")
+                front = _pareto([(a, b) for a, b in zip(x, y)])
+                ax.plot(x[front], y[front], "-", color=line[0].get_color(), lw=1.5)
+                for i in front:
+                    ax.annotate(pts[i][3], (x[i], y[i]), fontsize=7, xytext=(3, 3),
+                                textcoords="offset points")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("frame time while cutting [ms] (marker: median, bar to p95)")
+        ax.set_ylabel("Hausdorff / block length" if metric == "cut" else "|tip / FEM - 1|")
+        ax.set_title(title)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Speed against accuracy over phyxel spacing / grid cell [mm]; lines join "
+                 "each curve's Pareto front (labelled)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(docs / CHARTS["pareto"], dpi=110)
+    plt.close(fig)
+
+
+def _frame_floor_ms(run: dict, row: dict) -> float | None:
+    """The substeps' memory-bandwidth floor of a cutting frame [ms]."""
+    from bench.meshless_speed import BYTES_PER_EDGE, BYTES_PER_PHYXEL
+
+    substeps = [f["substep_count"] for f in row["cutting"]]
+    if not substeps:
+        return None
+    moved = row["phyxels"] * BYTES_PER_PHYXEL + row["edges"] * BYTES_PER_EDGE
+    return 1e3 * float(np.median(substeps)) * moved / run["bandwidth"]
+
+
+def chart_scaling(runs: dict, docs: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    for kind, run in runs.items():
+        rows = [r for r in run["scaling"] if "error" not in r]
+        n = np.array([r["phyxels"] for r in rows])
+        cutting = [summary(r["cutting"])["median"] for r in rows]
+        idle = [summary(r["idle"])["median"] for r in rows]
+        floor = [_frame_floor_ms(run, r) for r in rows]
+        line, = ax.plot(n, cutting, "o-", label=f"{_label(run)}: cutting")
+        ax.plot(n, idle, "s--", color=line.get_color(), alpha=0.7,
+                label=f"{_label(run)}: idle (no poses, settling)")
+        ax.plot(n, floor, ":", color=line.get_color(), lw=2,
+                label=f"{_label(run)}: bandwidth floor of the substeps")
+    ax.axhline(1e3 / 60, color="grey", lw=0.8)
+    ax.text(1e3, 1e3 / 60 * 1.1, "60 frames/s", fontsize=8, color="grey")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("phyxels (default block, cell = spacing / 2)")
+    ax.set_ylabel("frame time, median [ms]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("Frame time against phyxel count")
+    fig.tight_layout()
+    fig.savefig(docs / CHARTS["scaling"], dpi=110)
+    plt.close(fig)
+
+
+def _default_row(run: dict) -> dict:
+    """The sweep's default-scene configuration (the nearest one in a partial run)."""
+    return min(run["sweep"], key=lambda r: abs(r["spacing"] - DEFAULT[0])
+               + abs(r["cell"] - DEFAULT[1]))
+
+
+def _stage_medians(frames: list[dict]) -> dict[str, float]:
+    return {s: summary(frames, s)["median"] or 0.0 for s in STAGES}
+
+
+def _stage_cases(runs: dict) -> list[tuple[str, dict[str, float]]]:
+    """(label, stage medians [ms]) for the default scene on the CPU and 100k on the GPU."""
+    cases = []
+    cpu = runs.get("cpu")
+    if cpu:
+        row = _default_row(cpu)
+        stages = _stage_medians(row["default"]["cutting"])
+        stages["encode"] = row["default"]["encode_ms"]
+        default = next((p for p in cpu.get("publish", []) if p["triangles"] < 100_000), None)
+        stages["publish"] = default["publish_ms"] if default else 0.0
+        cases.append((f"default scene\n{_label(cpu)}", stages))
+    gpu = runs.get("cuda")
+    if gpu:
+        row = min((r for r in gpu["scaling"] if "error" not in r),
+                  key=lambda r: abs(np.log(r["phyxels"] / 1e5)))
+        stages = _stage_medians(row["cutting"])
+        stages["encode"] = row["encode_ms"]
+        cases.append((f"{row['phyxels'] / 1e3:.0f}k block\n{_label(gpu)}\n(publish not "
+                       "measured: no ROS there)", stages))
+    return cases
+
+
+def chart_stages(runs: dict, docs: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    cases = _stage_cases(runs)
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    colors = plt.cm.tab10(np.arange(len(STAGES)))
+    for i, (label, stages) in enumerate(cases):
+        bottom = 0.0
+        for j, stage in enumerate(STAGES):
+            ax.bar(i, stages[stage], bottom=bottom, color=colors[j],
+                   label=stage if i == 0 else None)
+            bottom += stages[stage]
+        ax.text(i, bottom * 1.01, f"{bottom:.1f} ms", ha="center", fontsize=8)
+    ax.set_xticks(range(len(cases)), [c[0] for c in cases], fontsize=8)
+    ax.set_ylabel("median per stage while cutting [ms]")
+    ax.set_title("Where a cutting frame's time goes")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(docs / CHARTS["stages"], dpi=110)
+    plt.close(fig)
+
+
+def chart_paper(runs: dict, docs: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    labels = ["paper (Pietroni et al.)"] + [_label(r) for r in runs.values()]
+    idle = [PAPER["idle_fps"]] + [1e3 / summary(r["paper"]["idle"])["median"]
+                                  for r in runs.values()]
+    cutting = [PAPER["cutting_fps"]] + [1e3 / summary(r["paper"]["cutting"])["median"]
+                                        for r in runs.values()]
+    fig, ax = plt.subplots(figsize=(8, 5))
+    x = np.arange(len(labels))
+    ax.bar(x - 0.2, idle, 0.4, label="idle")
+    ax.bar(x + 0.2, cutting, 0.4, label="cutting")
+    for xi, a, b in zip(x, idle, cutting):
+        ax.text(xi - 0.2, a, f"{a:.0f}", ha="center", va="bottom", fontsize=8)
+        ax.text(xi + 0.2, b, f"{b:.0f}", ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(x, labels, fontsize=8)
+    ax.set_ylabel("frames per second")
+    ax.set_title(f"The paper's scene size: ~{PAPER['phyxels']} phyxels, ~{PAPER['cubes']} "
+                 "splitting cubes, 16 x 16 disks")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(docs / CHARTS["paper"], dpi=110)
+    plt.close(fig)
+
+
+def _goal(value: float | None, goal: float, lower_is_better: bool = True) -> str:
+    if value is None:
+        return "not measured"
+    ok = value <= goal if lower_is_better else value >= goal
+    ratio = value / goal if lower_is_better else goal / value
+    return "met" if ok else f"**missed by {ratio:.1f}x**"
+
+
+def _tables(runs: dict) -> list[str]:
+    cuts = _cut_errors(runs)
+    lines = []
+    for kind, run in runs.items():
+        lines += [f"### Speed against accuracy — {_label(run)}", "",
+                  "| spacing / cell mm | phyxels | default: cutting ms median / p95 | idle ms "
+                  "| cylinder: cutting ms median / p95 | plane cut error | cylinder cut error "
+                  "| cantilever across | cantilever error |",
+                  "|---|---:|---|---:|---|---:|---:|---:|---:|"]
+        for row in run["sweep"]:
+            d, c = summary(row["default"]["cutting"]), summary(row["cylinder"]["cutting"])
+            idle = summary(row["default"]["idle"])["median"]
+            cut = cuts.get(round(row["cell"], 6), {})
+            lines.append(
+                f"| {row['spacing'] * 1e3:g} / {row['cell'] * 1e3:g} | "
+                f"{row['default']['phyxels']:,} | {_ms(d['median'])} / {_ms(d['p95'])} | "
+                f"{_ms(idle)} | {_ms(c['median'])} / {_ms(c['p95'])} | "
+                f"{_frac(cut.get('plane'))} | {_frac(cut.get('cylinder'))} | "
+                f"{row['elastic']['across']} | {100 * row['elastic']['error']:.1f} % |")
+        lines += ["", f"### Scaling — {_label(run)}", "",
+                  "| phyxels | triangles | substeps / frame | cutting ms median / p95 | idle ms "
+                  "| substeps' floor ms | cutting / floor |", "|---:|---:|---:|---|---:|---:|---:|"]
+        for row in run["scaling"]:
+            if "error" in row:
+                lines.append(f"| {row['count']:,} | did not fit: {row['error'][:80]} ||||||")
+                continue
+            t = summary(row["cutting"])
+            floor = _frame_floor_ms(run, row)
+            sub = np.median([f["substep_count"] for f in row["cutting"]]) if row["cutting"] \
+                else float("nan")
+            lines.append(f"| {row['phyxels']:,} | {row['triangles']:,} | {sub:.0f} | "
+                         f"{_ms(t['median'])} / {_ms(t['p95'])} | "
+                         f"{_ms(summary(row['idle'])['median'])} | {_ms(floor)} | "
+                         f"{t['median'] / floor:.1f} |" if floor else "")
+        lines.append("")
+    return lines
+
+
+def _ms(value: float | None) -> str:
+    return "–" if value is None else f"{value:.1f}" if value >= 1 else f"{value:.3f}"
+
+
+def _frac(value: float | None) -> str:
+    return "–" if value is None else f"{value:.4f}"
+
+
+def _goals(runs: dict) -> list[str]:
+    lines = ["## Goals", "", "| goal | measured | verdict |", "|---|---|---|"]
+    cpu, gpu = runs.get("cpu"), runs.get("cuda")
+    if gpu:
+        rows = {r["count"]: r for r in gpu["scaling"] if "error" not in r}
+        for count, goal in ((100_000, GOAL_100K_MS), (1_000_000, GOAL_1M_MS)):
+            t = summary(rows[count]["cutting"])["median"] if count in rows else None
+            lines.append(f"| {count:,} phyxels cutting ≤ {goal:g} ms a frame "
+                         f"({_label(gpu)}) | {_ms(t)} ms | {_goal(t, goal)} |")
+        if 100_000 in rows:
+            r = rows[100_000]
+            per = summary(r["cutting"], "substeps")["median"] / np.median(
+                [f["substep_count"] for f in r["cutting"]])
+            floor = _frame_floor_ms(gpu, r) / np.median([f["substep_count"]
+                                                         for f in r["cutting"]])
+            lines.append(f"| substep within {GOAL_FLOOR:g}x of its bandwidth floor (100k) | "
+                         f"{per / floor:.1f}x | {_goal(per / floor, GOAL_FLOOR)} |")
+    if cpu:
+        row = _default_row(cpu)
+        t = summary(row["default"]["cutting"])["median"]
+        lines.append(f"| default scene ≥ {GOAL_CPU_FPS:g} frames/s cutting ({_label(cpu)}) | "
+                     f"{1e3 / t:.1f} frames/s | {_goal(1e3 / t, GOAL_CPU_FPS, False)} |")
+        for p in cpu.get("publish", []):
+            lines.append(f"| publishing a {p['triangles']:,}-triangle surface within a 60 Hz "
+                         f"frame ({_label(cpu)}) | encode {p['encode_ms']:.1f} + publish "
+                         f"{p['publish_ms']:.1f} ms (Marker {p['marker_mb']:.1f} MB + Mesh "
+                         f"{p['mesh_mb']:.1f} MB; arrives {_ms(p['delivery_ms'])} ms after) | "
+                         f"{_goal(p['encode_ms'] + p['publish_ms'], 1e3 / 60)} |")
+    return lines + [""]
+
+
+def write_report(docs: Path) -> None:
+    """Writes docs/benchmarks.md and the charts from the JSON results present."""
+    runs = _load(docs)
+    if not runs:
+        raise SystemExit("bench.suite: no docs/benchmarks-*.json yet; measure first")
+    for chart in (chart_pareto, chart_scaling, chart_stages, chart_paper):
+        chart(runs, docs)
+    lines = [
+        "# Benchmarks: speed against accuracy",
+        "",
+        "Written by `scripts/bench` (`python -m bench.suite`) from "
+        + ", ".join(f"`benchmarks-{k}.json` ({r['machine']})" for k, r in runs.items())
+        + ". Frame times are medians (and p95) of frames with the blade in the tissue at "
+        "20 mm/s with 1 kHz poses (`cutting`), and of the frames right after with no poses "
+        "(`idle`: the body awake and settling; asleep, a frame costs about 10 us). "
+        "Comparisons between devices are between their own runs; ratios within a table are "
+        "from one run. Cut errors: two-sided Hausdorff distance to manifold3d's exact "
+        "boolean / block length (the plane cut for the default scene, the cylinder for the "
+        "paper's cut). Elastic error: the cantilever's tip against scikit-fem at the same "
+        "number of phyxels across its height as the block has.",
+        "",
+        f"![speed against accuracy]({CHARTS['pareto']})",
+        f"![scaling]({CHARTS['scaling']})",
+        f"![stages]({CHARTS['stages']})",
+        f"![paper scene]({CHARTS['paper']})",
+        "",
+    ]
+    lines += _goals(runs)
+    lines += ["## What bounds the speed", "",
+              "The explicit integrator's stability limit: the substep is 0.7 x 2 / omega_max "
+              "of the body, so it shrinks with the phyxel spacing and with the P-wave speed "
+              "of a nearly incompressible material (nu = 0.45). The default scene needs "
+              "about 65 substeps a frame, the 100k block about 300: substeps dominate every "
+              "frame (see the stages chart), whatever the cutting stages cost. Meeting the "
+              "frame goals needs fewer, not faster, substeps (an implicit or quasi-static "
+              "solve); on the CPU a substep is single-threaded Warp.", ""]
+    lines += _tables(runs)
+    stages = _stage_cases(runs)
+    if stages:
+        lines += ["### Stages (ms, medians while cutting)", "",
+                  "| case | " + " | ".join(STAGES) + " |",
+                  "|---|" + "---:|" * len(STAGES)]
+        for label, s in stages:
+            lines.append(f"| {label.splitlines()[0]} ({label.splitlines()[1]}) | "
+                         + " | ".join(_ms(s[k]) for k in STAGES) + " |")
+        lines.append("")
+    lines += ["### The paper's scene", "",
+              "| run | phyxels | splitting cubes | idle frames/s | cutting frames/s |",
+              "|---|---:|---:|---:|---:|",
+              f"| paper (reported) | {PAPER['phyxels']} | {PAPER['cubes']} | "
+              f"{PAPER['idle_fps']:g} | {PAPER['cutting_fps']:g} |"]
+    for run in runs.values():
+        p = run["paper"]
+        lines.append(f"| {_label(run)} | {p['phyxels']} | {p['cubes']} (cell "
+                     f"{p['cell'] * 1e3:.2f} mm) | {1e3 / summary(p['idle'])['median']:.1f} | "
+                     f"{1e3 / summary(p['cutting'])['median']:.1f} |")
+    lines += ["", "The surface message is the whole mesh: a Marker or a Mesh has no partial "
+              "update, and a deforming body moves every vertex each frame it is awake, so "
+              "the node republishes it only when it changed by more than 2 um (and not at "
+              "all while the body sleeps).", ""]
+    (docs / "benchmarks.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {docs / 'benchmarks.md'} and {', '.join(CHARTS.values())}")
