@@ -2,7 +2,8 @@
 paper's scene, and the cost of publishing a big surface. One command, with a progress bar.
 
     .venv/bin/python -m bench.suite                     # CPU: measure, then write the report
-    python -m bench.suite --device cuda:0 --measure     # on a GPU machine (no ROS needed)
+    python -m bench.suite --device cuda:0 --measure     # on a GPU machine (no ROS needed;
+    #                                     --parts sweep,paper then --parts scaling: two calls)
     .venv/bin/python -m bench.suite --report            # report from what is in docs/
 
 Measuring writes ``docs/benchmarks-<cpu|cuda>.json`` (the machine's name inside); the report
@@ -34,7 +35,7 @@ SWEEP = {"cpu": [(0.008, 0.004), (0.006, 0.003), (0.004, 0.002), (0.004, 0.004),
                   (0.004, 0.001), (0.003, 0.0015), (0.002, 0.001), (0.0015, 0.00075)]}
 #: phyxel counts of the scaling chart (the default block's proportions, cell = spacing / 2)
 SCALING = {"cpu": [1_000, 3_000, 10_000],
-           "cuda": [1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000]}
+           "cuda": [1_000, 10_000, 100_000, 300_000, 1_000_000]}
 DEFAULT = (0.004, 0.002)
 CUTTING_FRAMES = 12  # timed frames with the blade in the tissue, per configuration
 IDLE_FRAMES = 8      # timed frames right after, no poses (the body awake, settling)
@@ -80,9 +81,11 @@ def spacing_for(count: int) -> float:
     return float((0.06 * 0.04 * 0.02 / count) ** (1 / 3))
 
 
-def time_frames(scene_dict: dict, device: str, trajectory: str) -> dict:
+def time_frames(scene_dict: dict, device: str, trajectory: str,
+                budget_s: float = 120.0) -> dict:
     """Frame timings by stage [ms] while the blade cuts (``trajectory`` at 20 mm/s, 1 kHz
-    poses) and right after (idle: no poses, the body settling)."""
+    poses) and right after (idle: no poses, the body settling). Fewer frames (at least 3
+    of each) when they would take longer than ``budget_s`` [s] in all."""
     import warp as wp
 
     from msg_adapters import encode_marker_triangles, encode_mesh
@@ -112,12 +115,16 @@ def time_frames(scene_dict: dict, device: str, trajectory: str) -> dict:
         ms["substep_count"] = stats.solver.substeps
         return ms, stats
 
-    while t < traj.duration and len(cutting) < CUTTING_FRAMES:
+    start = time.monotonic()
+    while t < traj.duration and len(cutting) < CUTTING_FRAMES and \
+            (len(cutting) < 3 or time.monotonic() - start < budget_s):
         ms, stats = frame(t + FRAME)
         if stats.occlusion is not None and stats.occlusion.pairs:
             cutting.append(ms)
     for _ in range(IDLE_FRAMES):
         idle.append(frame(None)[0])
+        if len(idle) >= 3 and time.monotonic() - start > 1.5 * budget_s:
+            break
     v, tri = sim.surface()
     t0 = time.perf_counter()
     encode_marker_triangles(v, tri, stamp_ns=0, frame_id="tissue")
@@ -171,8 +178,13 @@ def paper_cell(device: str) -> tuple[float, int]:
     return best
 
 
-def measure(device: str, out: Path) -> None:
-    """Runs every measurement of this device and writes them to ``out`` (JSON)."""
+PARTS = ("sweep", "scaling", "paper", "publish")
+
+
+def measure(device: str, out: Path, parts=PARTS) -> None:
+    """Runs the ``parts`` of this device's measurements and writes them into ``out`` (JSON;
+    parts measured earlier and not run again are kept, so a GPU run can be split across
+    calls)."""
     import warp as wp
 
     from bench.machine import describe
@@ -181,53 +193,67 @@ def measure(device: str, out: Path) -> None:
     wp.config.log_level = wp.LOG_WARNING
     wp.init()
     kind = "cuda" if device.startswith("cuda") else "cpu"
+    cpu = kind == "cpu"
+    parts = [p for p in parts if p != "publish" or cpu]  # no ROS on the GPU machine
     sweep, counts = SWEEP[kind], SCALING[kind]
-    cells = sorted({cell for k in SWEEP for _, cell in SWEEP[k]}, reverse=True)
     # cut errors (trimesh, manifold3d) are measured on the CPU machine for the cells of both
     # sweeps; the cantilever runs on the measuring device
-    cpu = kind == "cpu"
-    progress = Progress(1 + cpu * len(cells) + 3 * len(sweep) + len(counts) + 1 + cpu)
-    result = {"machine": describe(), "device": device, "kind": kind,
-              "bandwidth": copy_bandwidth(device)}
-    from surgical_cut.reference.cantilever import Cantilever, fem_tip_deflection
+    cells = sorted({cell for k in SWEEP for _, cell in SWEEP[k]}, reverse=True)
+    progress = Progress(("sweep" in parts) * (1 + cpu * len(cells) + 3 * len(sweep))
+                        + ("scaling" in parts) * len(counts) + ("paper" in parts)
+                        + ("publish" in parts))
+    result = json.loads(out.read_text()) if out.is_file() else {}
+    result.update({"machine": describe(), "device": device, "kind": kind,
+                   "bandwidth": copy_bandwidth(device)})
 
-    progress.step("scikit-fem cantilever reference")
-    fem_tip = fem_tip_deflection(Cantilever(), 6)
-    if cpu:
-        result["cut_error"] = []
-        for cell in cells:
-            progress.step(f"cut error at a {cell * 1e3:g} mm cell")
-            result["cut_error"].append({"cell": cell, **cut_error(cell)})
-    result["sweep"] = []
-    for spacing, cell in sweep:
-        row = {"spacing": spacing, "cell": cell}
-        for trajectory, scene in (("incision", "default"), ("circle", "cylinder")):
-            progress.step(f"{scene} scene at {spacing * 1e3:g} / {cell * 1e3:g} mm")
-            row[scene] = time_frames(block_scene(spacing, cell), device, trajectory)
-        progress.step(f"cantilever at {spacing * 1e3:g} mm")
-        row["elastic"] = elastic_error(spacing, fem_tip, device)
-        result["sweep"].append(row)
-    result["scaling"] = []
-    for count in counts:
-        spacing = spacing_for(count)
-        progress.step(f"scaling: {count:,} phyxels")
-        try:
-            frames = time_frames(block_scene(spacing, spacing / 2), device, "incision")
-        except (MemoryError, RuntimeError) as exc:  # Warp raises RuntimeError out of memory
-            result["scaling"].append({"count": count, "error": str(exc)[:200]})
-            break
-        result["scaling"].append({"count": count, **frames})
-    progress.step("the paper's scene")
-    cell, cubes = paper_cell(device)
-    scene = block_scene(0.004, cell)
-    scene["occlusion"] = {"samples_per_side": 16}
-    result["paper"] = {"cell": cell, "cubes": cubes,
-                       **time_frames(scene, device, "incision")}
-    if cpu:
+    def save() -> None:  # after each measurement: a run cut short keeps what it measured
+        out.write_text(json.dumps(result, indent=1) + "\n")
+
+    if "sweep" in parts:
+        from surgical_cut.reference.cantilever import Cantilever, fem_tip_deflection
+
+        progress.step("scikit-fem cantilever reference")
+        fem_tip = fem_tip_deflection(Cantilever(), 6)
+        if cpu:
+            result["cut_error"] = []
+            for cell in cells:
+                progress.step(f"cut error at a {cell * 1e3:g} mm cell")
+                result["cut_error"].append({"cell": cell, **cut_error(cell)})
+        result["sweep"] = []
+        for spacing, cell in sweep:
+            row = {"spacing": spacing, "cell": cell}
+            for trajectory, scene in (("incision", "default"), ("circle", "cylinder")):
+                progress.step(f"{scene} scene at {spacing * 1e3:g} / {cell * 1e3:g} mm")
+                row[scene] = time_frames(block_scene(spacing, cell), device, trajectory)
+            progress.step(f"cantilever at {spacing * 1e3:g} mm")
+            row["elastic"] = elastic_error(spacing, fem_tip, device)
+            result["sweep"].append(row)
+            save()
+    if "scaling" in parts:
+        result["scaling"] = []
+        for count in counts:
+            spacing = spacing_for(count)
+            progress.step(f"scaling: {count:,} phyxels")
+            try:
+                frames = time_frames(block_scene(spacing, spacing / 2), device, "incision",
+                                     budget_s=30.0)
+            except (MemoryError, RuntimeError) as exc:  # Warp: RuntimeError out of memory
+                result["scaling"].append({"count": count, "error": str(exc)[:200]})
+                break
+            result["scaling"].append({"count": count, **frames})
+            save()
+    if "paper" in parts:
+        progress.step("the paper's scene")
+        cell, cubes = paper_cell(device)
+        scene = block_scene(0.004, cell)
+        scene["occlusion"] = {"samples_per_side": 16}
+        result["paper"] = {"cell": cell, "cubes": cubes,
+                           **time_frames(scene, device, "incision")}
+    if "publish" in parts:
         progress.step("publishing surfaces over DDS")
         result["publish"] = publish_cost(device)
     progress.close()
-    out.write_text(json.dumps(result, indent=1) + "\n")
+    save()
     print(f"wrote {out}")
 
 
@@ -304,10 +330,15 @@ def main() -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--measure", action="store_true", help="measure only (no report)")
     ap.add_argument("--report", action="store_true", help="report only, from docs/*.json")
+    ap.add_argument("--parts", default=",".join(PARTS),
+                    help=f"what to measure, of {','.join(PARTS)} (default all)")
     args = ap.parse_args()
     kind = "cuda" if args.device.startswith("cuda") else "cpu"
+    parts = args.parts.split(",")
+    if set(parts) - set(PARTS):
+        ap.error(f"--parts: unknown {', '.join(sorted(set(parts) - set(PARTS)))}")
     if not args.report:
-        measure(args.device, DOCS / f"benchmarks-{kind}.json")
+        measure(args.device, DOCS / f"benchmarks-{kind}.json", parts)
     if not args.measure:
         from bench.suite_report import write_report
 

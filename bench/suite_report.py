@@ -338,14 +338,22 @@ def write_report(docs: Path) -> None:
         "",
     ]
     lines += _goals(runs)
-    lines += ["## What bounds the speed", "",
-              "The explicit integrator's stability limit: the substep is 0.7 x 2 / omega_max "
-              "of the body, so it shrinks with the phyxel spacing and with the P-wave speed "
-              "of a nearly incompressible material (nu = 0.45). The default scene needs "
-              "about 65 substeps a frame, the 100k block about 300: substeps dominate every "
-              "frame (see the stages chart), whatever the cutting stages cost. Meeting the "
-              "frame goals needs fewer, not faster, substeps (an implicit or quasi-static "
-              "solve); on the CPU a substep is single-threaded Warp.", ""]
+    lines += ["## What bounds the speed", ""]
+    for label, stages in _stage_cases(runs):
+        total = sum(stages.values())
+        top = sorted(stages, key=stages.get, reverse=True)[:2]
+        lines.append(f"- {' '.join(label.splitlines()[:2])}: {top[0]} "
+                     f"{100 * stages[top[0]] / total:.0f} % of a cutting frame, then {top[1]} "
+                     f"{100 * stages[top[1]] / total:.0f} %.")
+    lines += ["", "Substeps: the explicit integrator's stability limit (0.7 x 2 / omega_max "
+              "of the body) shrinks the substep with the phyxel spacing and with the P-wave "
+              "speed of a nearly incompressible material (nu = 0.45): about 65 substeps a "
+              "frame for the default scene, 300 for the 100k block. Their floor is drawn in "
+              "the scaling chart; meeting the frame goals needs fewer substeps (an implicit "
+              "or quasi-static solve), not faster ones. Cut: the splitting cubes' table "
+              "look-up and welding run in numpy on the host, over the whole surface at each "
+              "cut (a big surface costs hundreds of ms). On the CPU a substep is "
+              "single-threaded Warp.", ""]
     lines += _tables(runs)
     stages = _stage_cases(runs)
     if stages:
