@@ -69,8 +69,8 @@ class SplittingCubes:
                               support_winding_number=True)
         self._insert_shape()
         self._initial = self.grid.copy()
-        self._initial_patches = extract_surface(self.grid, alpha, device)
-        self._set_patches(self._initial_patches)
+        self._initial_surface = assemble(extract_surface(self.grid, alpha, device))
+        self._set_surface(self._initial_surface)
 
     # -- construction ------------------------------------------------------------------------
 
@@ -133,8 +133,8 @@ class SplittingCubes:
             new_low, new_axes = self._cut(tri + _NUDGE * self.grid.cell, stats)
             if len(new_low):  # §6.3: re-triangulate the cells around the new cut edges
                 cells = cells_around_edges(self.grid, new_low, new_axes)
-                self._set_patches(replace_cells(
-                    self._patches, extract_cells(self.grid, cells, self.alpha, self.device),
+                self._set_surface(replace_cells(
+                    self._surface, extract_cells(self.grid, cells, self.alpha, self.device),
                     cells))
         stats.cells = self._surface.cells
         stats.nonmanifold_centres = self._surface.nonmanifold_centres
@@ -181,14 +181,13 @@ class SplittingCubes:
     def reset(self) -> None:
         """Back to the initial surface: every cut undone."""
         self.grid = self._initial.copy()
-        self._set_patches(self._initial_patches)
+        self._set_surface(self._initial_surface)
 
     # -- the surface -------------------------------------------------------------------------
 
-    def _set_patches(self, patches) -> None:
-        self._patches = patches
-        self._surface = assemble(patches)
-        self._deformed = self._surface.vertices.astype(np.float32)
+    def _set_surface(self, surface: Surface) -> None:
+        self._surface = surface
+        self._deformed = surface.vertices.astype(np.float32)
 
     @property
     def rest_surface(self) -> Surface:

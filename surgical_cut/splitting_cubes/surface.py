@@ -34,6 +34,8 @@ class Surface:
     ``cut_faces`` (T,) bool: triangles of cut walls (the rest is the initial surface);
     ``cells`` active cells; ``nonmanifold_centres`` centre vertices that are not disks
     (Fig. 4, bottom right: the mesh stays closed, but such a vertex is pinched).
+    What ``replace_cells`` needs to update it: ``tri_cell`` (T,) each triangle's cell key,
+    ``keys`` (V,) sorted global vertex keys, ``pinched`` (V,) bool.
     """
 
     vertices: np.ndarray
@@ -44,6 +46,9 @@ class Surface:
     cut_faces: np.ndarray
     cells: int
     nonmanifold_centres: int
+    tri_cell: np.ndarray
+    keys: np.ndarray
+    pinched: np.ndarray
 
 
 @dataclass
@@ -168,23 +173,76 @@ def extract_cells(grid: SparseGrid, cells: np.ndarray, alpha: float = DEFAULT_AL
         pinched=pinched)
 
 
-def replace_cells(old: CellPatches, new: CellPatches, cells: np.ndarray) -> CellPatches:
-    """``old`` with the triangles of ``cells`` replaced by ``new`` (re-extracted cells);
-    vertices that ``new`` recomputed take its values, unused ones are dropped."""
-    keep = ~np.isin(old.tri_cell, cells)
-    tri_keys = np.concatenate([old.tri_keys[keep], new.tri_keys])
-    used = np.unique(tri_keys)
-    # new values first, so that np.unique's first occurrence is the recomputed one
-    known, first = np.unique(np.concatenate([new.keys, old.keys]), return_index=True)
-    pick = first[np.searchsorted(known, used)]
+def _merge_sorted(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the elements of two disjoint sorted key arrays go in their sorted union:
+    (union, positions of ``a``, positions of ``b``). O(len(a) + len(b) log len(a))."""
+    at_b = np.searchsorted(a, b) + np.arange(len(b))
+    is_b = np.zeros(len(a) + len(b), bool)
+    is_b[at_b] = True
+    at_a = np.flatnonzero(~is_b)
+    union = np.empty(len(a) + len(b), a.dtype)
+    union[at_a], union[at_b] = a, b
+    return union, at_a, at_b
 
-    def take(a, b):
-        return np.concatenate([a, b])[pick]
 
-    return CellPatches(np.concatenate([old.tri_cell[keep], new.tri_cell]), tri_keys,
-                       np.concatenate([old.tri_cut[keep], new.tri_cut]), used,
-                       take(new.positions, old.positions), take(new.dep_nodes, old.dep_nodes),
-                       take(new.weights, old.weights), take(new.pinched, old.pinched))
+def _find(sorted_keys: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index of each of ``keys`` in ``sorted_keys`` and whether it is there."""
+    at = np.searchsorted(sorted_keys, keys)
+    found = at < len(sorted_keys)
+    found[found] = sorted_keys[at[found]] == keys[found]
+    return at, found
+
+
+def replace_cells(old: Surface, new: CellPatches, cells: np.ndarray) -> Surface:
+    """``old`` with the triangles of ``cells`` replaced by ``new`` (those cells
+    re-extracted). Vertices that ``new`` recomputed take its values; vertices and nodes no
+    triangle uses any more are dropped. The result is what ``assemble`` gives for the same
+    cells, at the cost of linear passes over the surface and sorts of the changed part only
+    (no sort of the whole surface per cut)."""
+    _, dropped = _find(np.unique(cells), old.tri_cell)
+    keep = ~dropped
+    kept = old.triangles[keep]
+    # vertices: the old ones still used by kept triangles and not recomputed, and new's
+    used = np.zeros(len(old.keys), bool)
+    used[kept.ravel()] = True
+    redo, redone = _find(old.keys, new.keys)
+    used[redo[redone]] = False
+    keys, at_old, at_new = _merge_sorted(old.keys[used], new.keys)
+    old_to_merged = np.full(len(old.keys), -1, np.int32)
+    old_to_merged[used] = at_old
+    old_to_merged[redo[redone]] = at_new[redone]
+
+    def merged(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        out = np.empty((len(keys),) + a.shape[1:], a.dtype)
+        out[at_old], out[at_new] = a[used], b
+        return out
+
+    triangles = np.concatenate([old_to_merged[kept],
+                                np.searchsorted(keys, new.tri_keys).astype(np.int32)])
+
+    # grid nodes: those the surviving old vertices depend on, and new's
+    dep_old = old.dependence[used]
+    node_used = np.zeros(len(old.nodes), bool)
+    node_used[dep_old[dep_old >= 0]] = True
+    new_nodes = np.unique(new.dep_nodes[new.dep_nodes >= 0])
+    known_at, known = _find(old.nodes, new_nodes)
+    node_used[known_at[known]] = True
+    nodes, node_at_old, _ = _merge_sorted(old.nodes[node_used], new_nodes[~known])
+    node_map = np.full(len(old.nodes) + 1, -1, np.int32)  # the last entry maps padding
+    node_map[:-1][node_used] = node_at_old
+    dependence = np.empty((len(keys), old.dependence.shape[1]), np.int32)
+    dependence[at_old] = node_map[dep_old]
+    dependence[at_new] = np.where(new.dep_nodes >= 0, np.searchsorted(nodes, new.dep_nodes),
+                                  -1)
+
+    # active cells: those of ``cells`` had all their triangles replaced
+    active = old.cells - len(np.unique(old.tri_cell[dropped])) + len(np.unique(new.tri_cell))
+    pinched = merged(old.pinched, new.pinched)
+    return Surface(merged(old.vertices, new.positions), triangles, dependence,
+                   merged(old.weights, new.weights), nodes,
+                   np.concatenate([old.cut_faces[keep], new.tri_cut]), active,
+                   int(pinched.sum()), np.concatenate([old.tri_cell[keep], new.tri_cell]),
+                   keys, pinched)
 
 
 def assemble(patches: CellPatches) -> Surface:
@@ -196,7 +254,8 @@ def assemble(patches: CellPatches) -> Surface:
     dependence = np.full(p.dep_nodes.shape, -1, np.int32)
     dependence[member] = inverse
     return Surface(p.positions, triangles, dependence, p.weights, nodes, p.tri_cut,
-                   len(np.unique(p.tri_cell)), int(p.pinched.sum()))
+                   len(np.unique(p.tri_cell)), int(p.pinched.sum()), p.tri_cell, p.keys,
+                   p.pinched)
 
 
 def _vertex_keys(cells: np.ndarray, grid: SparseGrid) -> np.ndarray:
