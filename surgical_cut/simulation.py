@@ -326,7 +326,7 @@ class Simulation:
         if self._coupling is None or self._coupling.count != len(nodes):
             self._coupling = NodeCoupling(self.model, nodes, self._cut_mesh)
         node_u, node_grad = self._coupling.displacements(self.solver, self.substepper.state)
-        vertices = self.body.deform(node_u.numpy(), node_grad.numpy())
+        vertices = self.body.deform(node_u, node_grad)
         if (self._reported is None or len(self._reported) != len(vertices)
                 or (len(vertices) and np.abs(vertices - self._reported).max()
                     > SURFACE_TOLERANCE)):

@@ -188,6 +188,13 @@ class SplittingCubes:
     def _set_surface(self, surface: Surface) -> None:
         self._surface = surface
         self._deformed = surface.vertices.astype(np.float32)
+        # what deform() reads each frame, on the device once per surface
+        d = self.device
+        self._on_device = (wp.array(surface.vertices, dtype=wp.vec3, device=d),
+                           wp.array(surface.dependence, dtype=wp.int32, device=d),
+                           wp.array(surface.weights, dtype=float, device=d),
+                           wp.array(self.grid.position(surface.nodes), dtype=wp.vec3, device=d))
+        self._moved = wp.zeros(len(surface.vertices), dtype=wp.vec3, device=d)
 
     @property
     def rest_surface(self) -> Surface:
@@ -201,12 +208,13 @@ class SplittingCubes:
         """Rest positions [m] (D, 3) of the grid nodes the surface depends on."""
         return self.grid.position(self._surface.nodes)
 
-    def deform(self, node_u: np.ndarray, node_grad: np.ndarray | None = None) -> np.ndarray:
+    def deform(self, node_u, node_grad=None) -> np.ndarray:
         """Moves the surface with node displacements.
 
         Args:
-            node_u: displacement [m] of each node of ``node_positions()``, (D, 3).
-            node_grad: displacement gradients (D, 3, 3) [-]; zero if omitted.
+            node_u: displacement [m] of each node of ``node_positions()``, (D, 3), numpy or
+                a Warp vec3 array on the body's device (then nothing is copied in).
+            node_grad: displacement gradients (D, 3, 3) [-], likewise; zero if omitted.
 
         Returns:
             deformed vertices [m], (V, 3) float32 (also what ``surface()`` returns next).
@@ -215,15 +223,15 @@ class SplittingCubes:
         d = self.device
         if len(s.vertices) == 0:
             return self._deformed
-        grad = np.zeros((len(s.nodes), 3, 3)) if node_grad is None else node_grad
-        out = wp.zeros(len(s.vertices), dtype=wp.vec3, device=d)
+        if node_grad is None:
+            node_grad = np.zeros((len(s.nodes), 3, 3))
+        u = node_u if isinstance(node_u, wp.array) else \
+            wp.array(np.asarray(node_u), dtype=wp.vec3, device=d)
+        grad = node_grad if isinstance(node_grad, wp.array) else \
+            wp.array(np.asarray(node_grad), dtype=wp.mat33, device=d)
+        rest, dependence, weights, nodes = self._on_device
         wp.launch(interpolate_surface_vertices, dim=len(s.vertices),
-                  inputs=[wp.array(s.vertices, dtype=wp.vec3, device=d),
-                          wp.array(s.dependence, dtype=wp.int32, device=d),
-                          wp.array(s.weights, dtype=float, device=d),
-                          wp.array(self.node_positions(), dtype=wp.vec3, device=d),
-                          wp.array(np.asarray(node_u), dtype=wp.vec3, device=d),
-                          wp.array(np.asarray(grad), dtype=wp.mat33, device=d)],
-                  outputs=[out], device=d)
-        self._deformed = out.numpy()
+                  inputs=[rest, dependence, weights, nodes, u, grad], outputs=[self._moved],
+                  device=d)
+        self._deformed = self._moved.numpy().copy()  # on the CPU a view of _moved, reused
         return self._deformed
