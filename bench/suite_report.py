@@ -191,6 +191,7 @@ def chart_stages(runs: dict, docs: Path) -> None:
                    label=stage if i == 0 else None)
             bottom += stages[stage]
         ax.text(i, bottom * 1.01, f"{bottom:.1f} ms", ha="center", fontsize=8)
+    ax.set_ylim(0, 1.1 * max(sum(c[1].values()) for c in cases))
     ax.set_xticks(range(len(cases)), [c[0] for c in cases], fontsize=8)
     ax.set_ylabel("median per stage while cutting [ms]")
     ax.set_title("Where a cutting frame's time goes")
@@ -350,10 +351,16 @@ def write_report(docs: Path) -> None:
               "speed of a nearly incompressible material (nu = 0.45): about 65 substeps a "
               "frame for the default scene, 300 for the 100k block. Their floor is drawn in "
               "the scaling chart; meeting the frame goals needs fewer substeps (an implicit "
-              "or quasi-static solve), not faster ones. Cut: the splitting cubes' table "
-              "look-up and welding run in numpy on the host, over the whole surface at each "
-              "cut (a big surface costs hundreds of ms). On the CPU a substep is "
-              "single-threaded Warp.", ""]
+              "or quasi-static solve), not faster ones. On the CPU a substep is "
+              "single-threaded Warp.",
+              "",
+              "Cut and encode, at GPU scale: the splitting cubes' table look-up, the update of "
+              "the assembled surface (linear passes over all of it at each cut, no sort "
+              "since this session) and the CDR encoding of the Marker (three points and "
+              "colours per triangle) run in numpy on the host, so they grow with the surface "
+              "(460k triangles for the 100k block at cell = spacing / 2). The goals' frame "
+              "time is `Simulation.step` (the node adds encode and publish; both are in the "
+              "stages chart).", ""]
     lines += _tables(runs)
     stages = _stage_cases(runs)
     if stages:
