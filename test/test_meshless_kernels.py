@@ -48,7 +48,7 @@ def test_support_radii_and_neighbours_match_brute_force(cloud):
     model, rest, rows = cloud
     r_max = SUPPORT_MAX_SPACINGS * SPACING / SUPPORT_SCALE
     radii = ref.support_radii(rest, rest, SUPPORT_POINTS, r_max, SUPPORT_SCALE, True)
-    np.testing.assert_allclose(model.radii.numpy(), radii, rtol=1e-4)
+    np.testing.assert_allclose(model.radii.numpy(), radii, rtol=1e-6)  # float32 round-off
     expected = ref.neighbour_rows(rest, rest, model.radii.numpy().astype(np.float64), True)
     assert [sorted(r.tolist()) for r in rows] == [r.tolist() for r in expected]
     # reverse rows: each phyxel's list holds exactly the slots of the rows that name it
@@ -275,3 +275,13 @@ def test_gpu_row_layout_gives_the_same_substep_bit_for_bit():
     np.testing.assert_array_equal(out[0][0], out[1][0])
     np.testing.assert_array_equal(out[0][1], out[1][1])
     assert out[0][2] == out[1][2]
+
+
+def test_neighbourhoods_refuse_more_nearest_points_than_the_kernel_keeps(cloud):
+    from surgical_cut.meshless.kernels import MAX_SUPPORT_POINTS
+    from surgical_cut.meshless.model import find_neighbourhoods
+
+    model, _, _ = cloud
+    with pytest.raises(ValueError, match="k_min must be in"):
+        find_neighbourhoods(model.grid, model.rest, model.rest, MAX_SUPPORT_POINTS + 1, 0.01,
+                            1.5, True, model.device)

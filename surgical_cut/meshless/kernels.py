@@ -98,22 +98,38 @@ def compute_points_within(grid: wp.uint64, points: wp.array(dtype=wp.vec3), p: w
     return count
 
 
+#: Largest ``k_min`` that ``compute_support_radii`` can select (its list of nearest
+#: distances is a fixed-size local vector).
+MAX_SUPPORT_POINTS = 16
+
+
 @wp.kernel
 def compute_support_radii(grid: wp.uint64, points: wp.array(dtype=wp.vec3),
                           queries: wp.array(dtype=wp.vec3), k_min: int, r_max: float,
                           scale: float, self_query: int, radii: wp.array(dtype=float)):
-    """radii[q] = scale * (distance at which ``k_min`` points lie within), by bisection;
-    at most ``scale * r_max`` [m] where there are fewer points than that (thin or sparse)."""
+    """radii[q] = scale * (distance of the ``k_min``-th nearest point), at most
+    ``scale * r_max`` [m] where fewer points lie that close (thin or sparse). One pass over
+    the points within r_max, keeping the k_min nearest distances sorted (an insertion)."""
     q = wp.tid()
-    lo = float(0.0)
-    hi = r_max
-    for _it in range(16):
-        mid = 0.5 * (lo + hi)
-        if compute_points_within(grid, points, queries[q], mid, q, self_query) >= k_min:
-            hi = mid
-        else:
-            lo = mid
-    radii[q] = scale * hi
+    p = queries[q]
+    nearest = wp.vector(length=MAX_SUPPORT_POINTS, dtype=float)
+    for i in range(MAX_SUPPORT_POINTS):
+        nearest[i] = r_max
+    last = k_min - 1
+    query = wp.hash_grid_query(grid, p, r_max)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if self_query == 0 or j != q:
+            d = wp.length(points[j] - p)
+            if d < nearest[last]:
+                i = last
+                while i > 0:
+                    if nearest[i - 1] <= d:
+                        break
+                    nearest[i] = nearest[i - 1]
+                    i -= 1
+                nearest[i] = d
+    radii[q] = scale * nearest[last]
 
 
 @wp.kernel

@@ -9,8 +9,8 @@ import numpy as np
 import warp as wp
 
 from ..scene import Material
-from .kernels import (compute_mls_matrices, compute_support_radii, count_neighbours,
-                      fill_neighbours)
+from .kernels import (MAX_SUPPORT_POINTS, compute_mls_matrices, compute_support_radii,
+                      count_neighbours, fill_neighbours)
 from .sampling import PhyxelSamples
 
 __all__ = ["Model", "State", "Neighbourhoods", "find_neighbourhoods"]
@@ -56,6 +56,8 @@ def find_neighbourhoods(grid: wp.HashGrid, points: wp.array, queries: wp.array, 
     """Adaptive neighbourhoods on the device: each query's radius is ``scale`` times the
     distance that holds its ``k_min`` nearest points (capped at ``scale * r_max``), and its
     row lists the points strictly inside that radius (itself excluded when ``self_query``)."""
+    if not 1 <= k_min <= MAX_SUPPORT_POINTS:
+        raise ValueError(f"k_min must be in [1, {MAX_SUPPORT_POINTS}], got {k_min}")
     n = len(queries)
     radii = wp.zeros(n, dtype=float, device=device)
     counts = wp.zeros(n, dtype=wp.int32, device=device)
