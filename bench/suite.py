@@ -181,6 +181,21 @@ def paper_cell(device: str) -> tuple[float, int]:
 PARTS = ("sweep", "scaling", "paper", "publish")
 
 
+def _commit() -> str:
+    """The code measured: $BENCH_COMMIT (a checkout copied without .git, as on the GPU
+    machine), else git's HEAD, else 'unknown'."""
+    import os
+    import subprocess
+
+    if os.environ.get("BENCH_COMMIT"):
+        return os.environ["BENCH_COMMIT"]
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, cwd=DOCS.parent, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
 def measure(device: str, out: Path, parts=PARTS) -> None:
     """Runs the ``parts`` of this device's measurements and writes them into ``out`` (JSON;
     parts measured earlier and not run again are kept, so a GPU run can be split across
@@ -204,7 +219,7 @@ def measure(device: str, out: Path, parts=PARTS) -> None:
                         + ("publish" in parts))
     result = json.loads(out.read_text()) if out.is_file() else {}
     result.update({"machine": describe(), "device": device, "kind": kind,
-                   "bandwidth": copy_bandwidth(device)})
+                   "commit": _commit(), "bandwidth": copy_bandwidth(device)})
 
     def save() -> None:  # after each measurement: a run cut short keeps what it measured
         out.write_text(json.dumps(result, indent=1) + "\n")

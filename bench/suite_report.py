@@ -322,7 +322,8 @@ def write_report(docs: Path) -> None:
         "# Benchmarks: speed against accuracy",
         "",
         "Written by `scripts/bench` (`python -m bench.suite`) from "
-        + ", ".join(f"`benchmarks-{k}.json` ({r['machine']})" for k, r in runs.items())
+        + ", ".join(f"`benchmarks-{k}.json` ({r['machine']}; code at commit "
+                    f"{r.get('commit', 'unknown')})" for k, r in runs.items())
         + ". Frame times are medians (and p95) of frames with the blade in the tissue at "
         "20 mm/s with 1 kHz poses (`cutting`), and of the frames right after with no poses "
         "(`idle`: the body awake and settling; asleep, a frame costs about 10 us). "
