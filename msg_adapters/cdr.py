@@ -39,7 +39,7 @@ class CdrWriter:
             self._chunks.append(self.pad_byte * pad)
             self._offset += pad
 
-    def _put(self, data: bytes) -> None:
+    def _put(self, data: bytes | memoryview) -> None:
         self._chunks.append(data)
         self._offset += len(data)
 
@@ -79,7 +79,7 @@ class CdrWriter:
         self.u32(n)
         if n:
             self._align(data.dtype.itemsize)
-            self._put(data.tobytes())
+            self._put(memoryview(data).cast("B"))  # joined once by bytes(): no copy here
 
     def bytes(self) -> bytes:
         """The serialized message (no trailing padding, as rclpy writes it)."""
