@@ -361,7 +361,8 @@ def write_report(docs: Path) -> None:
               "colours per triangle) run in numpy on the host, so they grow with the surface "
               "(460k triangles for the 100k block at cell = spacing / 2). The goals' frame "
               "time is `Simulation.step` (the node adds encode and publish; both are in the "
-              "stages chart).", ""]
+              "stages chart; `encode` there is the Marker without vertex colours and the "
+              "Mesh, the publishing rows above the node's coloured Marker).", ""]
     lines += _tables(runs)
     stages = _stage_cases(runs)
     if stages:
