@@ -281,3 +281,24 @@ def test_burst_of_10k_poses_is_counted_and_survived(rclpy_context, ros_env, proc
     assert int(s["poses_accepted"]) + int(s["poses_lost"]) == n, s
     assert int(s["bursts"]) >= 1 and int(s["poses_lost"]) > 0, s
     _stop(node)
+
+
+def test_recorder_and_replay_refuse_unusable_bags_with_the_reason(ros_env, processes,
+                                                                  tmp_path):
+    recorder = processes("surgical_cut.ros.recorder", {"output": tmp_path}, env=ros_env)
+    _, err = recorder.communicate(timeout=60)
+    assert recorder.returncode == 2 and "exists already" in err and "Traceback" not in err
+    replay = processes("surgical_cut.ros.replay", {"bag": tmp_path / "none"}, env=ros_env)
+    _, err = replay.communicate(timeout=60)
+    assert replay.returncode == 2 and "cannot read a bag" in err and "Traceback" not in err
+    # a bag without poses
+    from surgical_cut.ros.bag import BagWriter
+    from surgical_cut.ros.qos import DIAGNOSTICS_QOS
+
+    bag = BagWriter(tmp_path / "diagnostics_only")
+    bag.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", [DIAGNOSTICS_QOS])
+    bag.close()
+    replay = processes("surgical_cut.ros.replay", {"bag": tmp_path / "diagnostics_only"},
+                       env=ros_env)
+    _, err = replay.communicate(timeout=60)
+    assert replay.returncode == 2 and "no PoseStamped or TransformStamped" in err
