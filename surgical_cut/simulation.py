@@ -68,6 +68,11 @@ CUTTING_SLANT = 0.1
 SLEEP_SPEED = 1e-4
 SLEEP_FRAMES = 10
 
+#: A piece cut loose that lies wholly farther than the body's own extent beyond the lowest
+#: point of its rest shape (along gravity) is parked (``Pieces.park``); checked every
+#: PARK_CHECK_FRAMES frames while a free piece exists.
+PARK_CHECK_FRAMES = 10
+
 #: Stage names in frame order; the ROS node appends "encode" and "publish".
 STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface")
 
@@ -144,6 +149,11 @@ class Simulation:
         self.substepper = Substepper(self.solver)
         self.occlusion = OcclusionDisks(self.model, scene.occlusion_samples_per_side)
         self._rest_map = RestMap(self.model)
+        g = np.asarray(scene.gravity, np.float64)
+        self._down = g / np.linalg.norm(g) if np.linalg.norm(g) > 0 else None
+        if self._down is not None:
+            corners = np.array(np.meshgrid(*scene.bounds.T)).reshape(3, -1).T @ self._down
+            self._park_floor = 2 * corners.max() - corners.min()
         lo, hi = self.body.grid.origin, self.body.grid.origin + cell * (self.body.grid.dims - 1)
         self._grid_bounds = np.stack([lo, hi])
         self._control = Control(self.device)
@@ -220,6 +230,10 @@ class Simulation:
             self._set_tool(path)
             stats.solver = self.substepper.frame(self._control, dt)
             self._wrench = (stats.solver.force, stats.solver.torque)
+            if self._down is not None and self.frame % PARK_CHECK_FRAMES == 0 and \
+                    self.solver.pieces.park(self.substepper.state, self._down,
+                                            self._park_floor):
+                stats.pieces = self.solver.pieces.stats
             still = (stats.solver.contacts == 0
                      and self.substepper.max_speed() < SLEEP_SPEED)
             self._still_frames = self._still_frames + 1 if still else 0

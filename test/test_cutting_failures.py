@@ -128,3 +128,30 @@ def test_two_crossing_cuts_make_four_walls_and_stay_stable(sim):
     assert stats.cut.new_edges > 0 and stats.occlusion.rows > 0
     mesh = _check(sim)
     assert len(mesh.split(only_watertight=False)) == 1
+
+
+def test_a_piece_that_fell_away_is_parked_and_the_body_comes_to_rest(sim):
+    """Nothing is below the tissue, so a loose piece would fall (and keep the body awake)
+    for ever: once it lies farther below the body than the body is tall, it is fixed where
+    it is and the rest settles and sleeps."""
+    sim.reset()
+    stats = sim.cut(box_triangles([-0.5 * LATTICE, 0.0, 0.006], [2.5 * LATTICE, LATTICE, 0.012]))
+    assert stats.pieces.free_pieces == 1 and stats.pieces.parked_pieces == 0
+    loose = sim.solver.pieces.piece.numpy() >= 0
+    parked = None
+    for _ in range(60):
+        frame = sim.step(FRAME)
+        if frame.pieces is not None and frame.pieces.parked_pieces:
+            parked = sim.substepper.state.x.numpy()[loose].copy()
+            break
+    assert parked is not None, "the loose piece was never parked"
+    assert (parked[:, 2] < sim.scene.bounds[0, 2] - 0.02).all()  # 20 mm below the block
+    assert frame.pieces.free_pieces == 1 and frame.pieces.rigid_pieces == 0
+    for _ in range(600):
+        frame = sim.step(FRAME)
+        if frame.solver.substeps == 0:
+            break
+    assert frame.solver.substeps == 0, "the body never came to rest"  # asleep
+    np.testing.assert_array_equal(sim.substepper.state.x.numpy()[loose], parked)
+    sim.reset()
+    assert sim.solver.pieces.parked == 0 and sim.model.fixed.numpy()[loose].sum() == 0

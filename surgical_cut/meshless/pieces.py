@@ -7,6 +7,10 @@ weight > 0) on the device; a piece of at most ``RIGID_PHYXELS`` phyxels that not
 moves as one rigid body: after each substep its phyxels are put where the best rotation
 and translation of their rest shape takes them (shape matching, Müller et al. 2005), with
 velocities to match. Larger pieces stay elastic.
+
+A piece that nothing holds and that has fallen away from the body has nothing left to
+meet (the scene has no floor): ``Pieces.park`` fixes it where it is, so that it costs no
+motion and the rest of the body can come to rest and sleep.
 """
 
 from __future__ import annotations
@@ -30,11 +34,14 @@ RIGID_PHYXELS = 8
 @dataclass
 class PieceStats:
     """After an ``update``: ``pieces`` connected pieces, ``rigid_pieces`` of them moved
-    rigidly, holding ``rigid_phyxels``."""
+    rigidly, holding ``rigid_phyxels``; ``free_pieces`` held by no fixed phyxel (the body's
+    own pieces cut loose), ``parked_pieces`` of them fixed where they fell."""
 
     pieces: int = 1
     rigid_pieces: int = 0
     rigid_phyxels: int = 0
+    free_pieces: int = 0
+    parked_pieces: int = 0
 
 
 @wp.kernel
@@ -140,13 +147,19 @@ class Pieces:
         self.rigid_count = 0
         self.version = 0
         self.stats = PieceStats(pieces=1 if model.count else 0)
+        self._fixed = model.fixed.numpy().copy()  # the scene's clamps, before any parking
+        self._free: list[np.ndarray] = []  # phyxels of each free piece not parked yet
+        self.parked = 0
 
     def reset(self) -> None:
-        """One piece again, nothing rigid."""
+        """One piece again, nothing rigid or parked."""
         self.piece.fill_(-1)
         if self.rigid_count:
             self.version += 1
         self.rigid_count = 0
+        if self.parked:
+            self.model.fixed.assign(self._fixed)
+        self._free, self.parked = [], 0
         self.stats = PieceStats(pieces=1 if self.model.count else 0)
 
     def update(self) -> PieceStats:
@@ -167,15 +180,40 @@ class Pieces:
         labels = self.labels.numpy()
         roots, inverse, sizes = np.unique(labels, return_inverse=True, return_counts=True)
         held = np.zeros(len(roots), bool)
-        held[inverse[m.fixed.numpy() != 0]] = True
+        held[inverse[m.fixed.numpy() != 0]] = True  # parked pieces too: they do not move
         rigid = (sizes <= RIGID_PHYXELS) & ~held
         rigid_index = np.full(len(roots), -1, np.int32)
         rigid_index[rigid] = np.arange(int(rigid.sum()), dtype=np.int32)
         piece = rigid_index[inverse]
         count = int(rigid.sum())
         self._set_rigid(piece, count)
-        self.stats = PieceStats(len(roots), count, int(sizes[rigid].sum()))
+        order = np.argsort(inverse, kind="stable")
+        members = np.split(order, np.cumsum(sizes)[:-1])
+        self._free = [members[k] for k in np.flatnonzero(~held)]
+        self.stats = PieceStats(len(roots), count, int(sizes[rigid].sum()),
+                                len(self._free) + self.parked, self.parked)
         return self.stats
+
+    def park(self, state: State, down: np.ndarray, floor: float) -> int:
+        """Fixes, where they are, the free pieces lying wholly beyond ``floor`` [m] along the
+        unit vector ``down`` (gravity's direction). Returns how many it parked; reads the
+        positions back only while a free piece exists."""
+        if not self._free:
+            return 0
+        depth = state.x.numpy()[:self.model.count].astype(np.float64) @ down
+        fallen = [p for p in self._free if depth[p].min() > floor]
+        if not fallen:
+            return 0
+        fixed = self.model.fixed.numpy().copy()
+        v = state.v.numpy().copy()
+        for p in fallen:
+            fixed[p] = 1
+            v[p] = 0.0  # at rest from now on, as the next substep would leave them
+        self.model.fixed.assign(fixed)
+        state.v.assign(v)
+        self.parked += len(fallen)
+        self.update()  # parked pieces are held now: neither free nor rigid
+        return len(fallen)
 
     def _set_rigid(self, piece: np.ndarray, count: int) -> None:
         m = self.model

@@ -453,6 +453,7 @@ class SurgicalCutNode(Node):
             ("bonds_severed", str(self.sim.occlusion.severed)),
             ("pieces", str(self.sim.solver.pieces.stats.pieces)),
             ("rigid_pieces", str(self.sim.solver.pieces.stats.rigid_pieces)),
+            ("parked_pieces", str(self.sim.solver.pieces.stats.parked_pieces)),
             ("softened_phyxels", str(self.sim.model.softened)),
             ("substep_ms", f"{1e3 * self.sim.solver.stable_dt:.4f}"),
         ]
