@@ -267,7 +267,7 @@ def _tables(runs: dict) -> list[str]:
             lines.append(f"| {row['phyxels']:,} | {row['triangles']:,} | {sub:.0f} | "
                          f"{_ms(t['median'])} / {_ms(t['p95'])} | "
                          f"{_ms(summary(row['idle'])['median'])} | {_ms(floor)} | "
-                         f"{t['median'] / floor:.1f} |" if floor else "")
+                         f"{_ms(t['median'] / floor if floor else None)} |")
         lines.append("")
     return lines
 

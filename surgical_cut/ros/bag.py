@@ -79,9 +79,6 @@ class BagWriter:
             offered_qos_profiles=[bag_qos(q) for q in offered])
         self.counts[topic] = 0
 
-    def has_topic(self, topic: str) -> bool:
-        return topic in self._connections
-
     def write(self, topic: str, stamp_ns: int, data: bytes) -> None:
         """One message: its CDR bytes, logged at ``stamp_ns`` [ns] (receive or send time)."""
         self._writer.write(self._connections[topic], int(stamp_ns), data)

@@ -86,8 +86,6 @@ def _check_transform(value) -> str | None:
         RigidTransform(value[:3], value[3:])
     except (TypeError, ValueError) as exc:
         return f"pose_frame_transform must be [x, y, z, qx, qy, qz, qw]: {exc}"
-    if len(value) != 7:
-        return f"pose_frame_transform must have 7 values, got {len(value)}"
     return None
 
 
