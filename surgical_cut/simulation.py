@@ -234,8 +234,7 @@ class Simulation:
                     self.solver.pieces.park(self.substepper.state, self._down,
                                             self._park_floor):
                 stats.pieces = self.solver.pieces.stats
-            still = (stats.solver.contacts == 0
-                     and self.substepper.max_speed() < SLEEP_SPEED)
+            still = stats.solver.contacts == 0 and stats.solver.max_speed < SLEEP_SPEED
             self._still_frames = self._still_frames + 1 if still else 0
             stats.timings["substeps"] = time.perf_counter() - t0
 

@@ -576,3 +576,17 @@ def compute_stiffness_bound(d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp
 def compute_max_speed(v: wp.array(dtype=wp.vec3), fastest: wp.array(dtype=float)):
     """The largest phyxel speed [m/s] into ``fastest[0]`` (zeroed by the caller)."""
     wp.atomic_max(fastest, 0, wp.length(v[wp.tid()]))
+
+
+@wp.kernel
+def pack_frame_record(counters: wp.array(dtype=wp.int32), wrench: wp.array(dtype=wp.vec3),
+                      fastest: wp.array(dtype=float), record: wp.array(dtype=wp.float64)):
+    """What a frame of substeps tells the host, in one array so that it costs one copy:
+    (inverted, clamped, contacts, force impulse [N s] (3), torque impulse [N m s] (3),
+    largest speed [m/s]). float64: the counts (phyxel-substeps) pass 2^24 at 1M phyxels."""
+    for k in range(3):
+        record[k] = wp.float64(counters[k])
+    for a in range(3):
+        record[3 + a] = wp.float64(wrench[0][a])
+        record[6 + a] = wp.float64(wrench[1][a])
+    record[9] = wp.float64(fastest[0])

@@ -22,12 +22,12 @@ SOFT_SPACINGS = 0.5
 @wp.kernel
 def map_to_rest(grid: wp.uint64, x: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec3),
                 rigid: wp.array(dtype=wp.int32), points: wp.array(dtype=wp.vec3), reach: float,
-                soft: float, out: wp.array(dtype=wp.vec3), missed: wp.array(dtype=wp.int32)):
+                soft: float, out: wp.array(dtype=wp.vec3)):
     """X = p - sum_j w_j u_j / sum_j w_j, w = (1 - r^2/R^2)^3 over the phyxels within reach
     R of the deformed point p. A smooth mean on purpose: where the blade's own contact has
     pushed the tissue apart on both sides, the mean puts the blade back where the tissue
     was. Phyxels of rigid pieces (``rigid >= 0``: cut off, loose) do not count. A point
-    with no phyxel in reach keeps its position (``missed[0]``)."""
+    with no phyxel in reach keeps its position (it is outside the tissue)."""
     t = wp.tid()
     p = points[t]
     total = wp.vec3(0.0)
@@ -46,11 +46,11 @@ def map_to_rest(grid: wp.uint64, x: wp.array(dtype=wp.vec3), rest: wp.array(dtyp
         out[t] = p - total / weight
     else:
         out[t] = p
-        wp.atomic_add(missed, 0, 1)
 
 
 class RestMap:
-    """Maps deformed points back to rest space for one model.
+    """Maps deformed points back to rest space for one model. Its point buffers only grow,
+    so that mapping the blade tip every frame allocates nothing.
 
     Args:
         model: the phyxels.
@@ -59,26 +59,26 @@ class RestMap:
     def __init__(self, model: Model):
         self.model = model
         self._grid = wp.HashGrid(128, 128, 128, device=model.device)
-        self._missed = wp.zeros(1, dtype=wp.int32, device=model.device)
-        self.missed = 0
+        self._points = wp.zeros(0, dtype=wp.vec3, device=model.device)
+        self._out = wp.zeros(0, dtype=wp.vec3, device=model.device)
 
     def __call__(self, state: State, points: np.ndarray, rigid: wp.array) -> np.ndarray:
         """Rest positions [m] (P, 3) of deformed points [m] (P, 3), ignoring the phyxels of
-        rigid pieces (``Pieces.piece``); ``missed`` counts the points that no phyxel reaches
-        (kept as they are: outside the tissue)."""
+        rigid pieces (``Pieces.piece``); a point that no phyxel reaches (outside the
+        tissue) is kept as it is."""
         m = self.model
         pts = np.asarray(points, np.float64).reshape(-1, 3)
         if len(pts) == 0 or m.count == 0:
-            self.missed = len(pts)
             return pts.copy()
+        n = len(pts)
+        if n > len(self._points):
+            self._points = wp.zeros(n, dtype=wp.vec3, device=m.device)
+            self._out = wp.zeros(n, dtype=wp.vec3, device=m.device)
+        self._points[:n].assign(pts.astype(np.float32))
         reach = REACH_SPACINGS * m.spacing
         self._grid.build(state.x, radius=reach)
-        out = wp.zeros(len(pts), dtype=wp.vec3, device=m.device)
-        self._missed.zero_()
-        wp.launch(map_to_rest, dim=len(pts),
-                  inputs=[self._grid.id, state.x, m.rest, rigid,
-                          wp.array(pts, dtype=wp.vec3, device=m.device), reach,
+        wp.launch(map_to_rest, dim=n,
+                  inputs=[self._grid.id, state.x, m.rest, rigid, self._points, reach,
                           SOFT_SPACINGS * m.spacing],
-                  outputs=[out, self._missed], device=m.device)
-        self.missed = int(self._missed.numpy()[0])
-        return out.numpy().astype(np.float64)
+                  outputs=[self._out], device=m.device)
+        return self._out[:n].numpy().astype(np.float64)

@@ -22,7 +22,7 @@ import warp as wp
 
 from .kernels import (compute_displacement_gradients, compute_max_speed, compute_phyxel_forces,
                       compute_row_spread, compute_stiffness_bound, compute_strain_energy,
-                      integrate_phyxels)
+                      integrate_phyxels, pack_frame_record)
 from .model import Model, State
 from .pieces import Pieces
 
@@ -225,6 +225,7 @@ class SubstepStats:
     contacts: int = 0
     force: np.ndarray = None
     torque: np.ndarray = None
+    max_speed: float = 0.0
 
 
 class Substepper:
@@ -233,7 +234,8 @@ class Substepper:
     On CUDA the frame's launches are captured once per substep count (and set of rigid
     pieces) as a CUDA graph and replayed (unless ``use_graphs`` is off); on CPU they are
     launched one by one. Either way the tool capsule is read from ``control.tool`` on the
-    device, so a frame copies only the pose in.
+    device, and what the host needs back (counters, wrench, fastest speed) is packed on the
+    device into one record: a frame copies the pose in and 80 bytes out.
     """
 
     def __init__(self, solver: Solver, max_substeps: int = MAX_SUBSTEPS,
@@ -244,6 +246,7 @@ class Substepper:
         self.state = solver.model.state()
         self._spare = solver.model.state()
         self._fastest = wp.zeros(1, dtype=float, device=solver.model.device)
+        self._record = wp.zeros(10, dtype=wp.float64, device=solver.model.device)
         # None until a first frame has run uncaptured (kernels must be loaded before capture)
         self._graphs: dict[tuple[int, float, float, int], object] | None = None
 
@@ -271,20 +274,11 @@ class Substepper:
         else:
             self._launch(control, n, dt)
             self._graphs = {}
-        counters = solver.counters.numpy()
-        impulse = solver.wrench.numpy().astype(np.float64)
+        record = self._record.numpy()
         sim_time = n * dt
-        return SubstepStats(n, dt, sim_time / frame_dt, int(counters[0]), int(counters[1]),
-                            int(counters[2]), impulse[0] / sim_time, impulse[1] / sim_time)
-
-    def max_speed(self) -> float:
-        """The largest phyxel speed [m/s] of the current state (one float read back)."""
-        m = self.solver.model
-        self._fastest.zero_()
-        if m.count:
-            wp.launch(compute_max_speed, dim=m.count, inputs=[self.state.v],
-                      outputs=[self._fastest], device=m.device)
-        return float(self._fastest.numpy()[0])
+        return SubstepStats(n, dt, sim_time / frame_dt, int(record[0]), int(record[1]),
+                            int(record[2]), record[3:6] / sim_time, record[6:9] / sim_time,
+                            float(record[9]))
 
     def settle(self, control: Control, frame_dt: float, speed_tolerance: float,
                max_time: float) -> float:
@@ -308,3 +302,11 @@ class Substepper:
             a, b = b, a
         if a is not self.state:  # an odd count ends in the spare: copy back, same arrays
             self.state.assign(a)
+        m = solver.model
+        self._fastest.zero_()
+        if m.count:
+            wp.launch(compute_max_speed, dim=m.count, inputs=[self.state.v],
+                      outputs=[self._fastest], device=m.device)
+        wp.launch(pack_frame_record, dim=1, inputs=[solver.counters, solver.wrench,
+                                                     self._fastest],
+                  outputs=[self._record], device=m.device)
