@@ -168,6 +168,8 @@ class Scene:
     gravity: tuple[float, float, float]
     tool: Tool
     occlusion_samples_per_side: int
+    #: "explicit" (symplectic substeps) or "implicit" (backward Euler, a step a frame)
+    integrator: str = "explicit"
     source: str = field(default="<dict>", compare=False)  # where it was read from
 
     @property
@@ -328,7 +330,7 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
 
     top = _mapping(data, "", {"tissue": True, "material": True, "resolution": True,
                               "fixed_region": False, "gravity": False, "tool": True,
-                              "occlusion": False})
+                              "occlusion": False, "solver": False})
 
     tissue = _mapping(top["tissue"], "tissue", {"shape": True, "center": False})
     shape = _shape(tissue["shape"], base_dir)
@@ -388,4 +390,9 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
         raise SceneError("occlusion.samples_per_side", samples,
                          "expected an integer in [1, 32] (a mask row is one 32-bit word)")
 
-    return Scene(shape, center, material, resolution, fixed_region, gravity, tool, samples, name)
+    solver = _mapping(top.get("solver", {}), "solver", {"integrator": False})
+    integrator = _choice(solver.get("integrator", "explicit"), "solver.integrator",
+                         ("explicit", "implicit"))
+
+    return Scene(shape, center, material, resolution, fixed_region, gravity, tool, samples,
+                 integrator, name)

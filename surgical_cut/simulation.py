@@ -31,8 +31,8 @@ from typing import Sequence
 import numpy as np
 
 from .cutting.sweep import blade_stations, quat_to_matrix, strip_triangles
-from .meshless import (Control, Model, NodeCoupling, Solver, Substepper, SubstepStats,
-                       sample_phyxels)
+from .meshless import (Control, ImplicitSolver, Model, NodeCoupling, Solver, Substepper,
+                       SubstepStats, sample_phyxels)
 from .meshless.pieces import PieceStats
 from .meshless.rest_map import RestMap
 from .occlusion import OcclusionDisks, OcclusionStats, cut_mesh
@@ -145,7 +145,8 @@ class Simulation:
                                    device=self.device)
         self.model = Model(sample_phyxels(scene, device=self.device), scene.material,
                            scene.resolution.phyxel_spacing, self.device)
-        self.solver = Solver(self.model, scene.gravity, scene.material.damping)
+        integrator = ImplicitSolver if scene.integrator == "implicit" else Solver
+        self.solver = integrator(self.model, scene.gravity, scene.material.damping)
         self.substepper = Substepper(self.solver)
         self.occlusion = OcclusionDisks(self.model, scene.occlusion_samples_per_side)
         self._rest_map = RestMap(self.model)

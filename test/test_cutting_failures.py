@@ -1,7 +1,11 @@
 """Where meshless cutting is known to fail (§9: isolated phyxels), and the other hard cuts:
-each must leave no NaN, an energy that stays bounded over the following 2,000 substeps
+each must leave no NaN, an energy that stays bounded over the following 2,000 solver steps
 (elastic and kinetic energy never above what gravity released), a closed surface, and
-frame stats that say what happened."""
+frame stats that say what happened. Each runs under both integrators: the explicit one's
+2,000 substeps are about 34 frames, the implicit one's 2,000 steps 2,000 frames (33 s; a
+frame asleep counts as a step in which nothing moved)."""
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -10,7 +14,7 @@ import trimesh
 from surgical_cut import Simulation, default_scene_path, load_scene
 from surgical_cut.cutting import plane_triangles
 
-SUBSTEPS = 2000
+STEPS = 2000
 FRAME = 1 / 60
 LATTICE = 0.004  # the default scene's phyxels sit at multiples of 4 mm in x, 2 + 4k in y
 
@@ -23,21 +27,22 @@ def box_triangles(lo, hi):
     return np.array([[c[a], c[b], c[d]] for a, b, cc, d in quads for b, d in ((b, cc), (cc, d))])
 
 
-@pytest.fixture(scope="module")
-def sim():
-    return Simulation(load_scene(default_scene_path()), device="cpu")
+@pytest.fixture(scope="module", params=["explicit", "implicit"])
+def sim(request):
+    scene = dataclasses.replace(load_scene(default_scene_path()), integrator=request.param)
+    return Simulation(scene, device="cpu")
 
 
 def _run(sim):
-    """Frames until SUBSTEPS substeps ran; asserts finite states throughout. Returns the
+    """Frames until STEPS solver steps ran; asserts finite states throughout. Returns the
     largest energy excess [J]: elastic + kinetic energy beyond what gravity released
     (damping only takes energy away, so that is at most integration error), the largest
     speed of an elastic phyxel [m/s], and the last frame's stats."""
     done, excess, fastest, stats = 0, -np.inf, 0.0, None
     rigid = sim.solver.pieces.piece
-    while done < SUBSTEPS:
+    while done < STEPS:
         stats = sim.step(FRAME)
-        done += stats.solver.substeps
+        done += max(stats.solver.substeps, 1)
         state = sim.substepper.state
         x, v = state.x.numpy(), state.v.numpy()
         assert np.isfinite(x).all() and np.isfinite(v).all()

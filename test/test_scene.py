@@ -167,3 +167,32 @@ def test_missing_mesh_file_is_refused(scene_dict):
     d["tissue"]["shape"] = {"type": "mesh", "path": "/nonexistent/organ.stl"}
     with pytest.raises(SceneError, match="file not found"):
         load_scene(d)
+
+
+def test_solver_integrator_is_read_and_checked(scene_dict):
+    assert load_scene(scene_dict).integrator == "explicit"
+    d = copy.deepcopy(scene_dict)
+    del d["solver"]
+    assert load_scene(d).integrator == "explicit"  # scenes from before the key
+    d["solver"] = {"integrator": "implicit"}
+    assert load_scene(d).integrator == "implicit"
+    d["solver"] = {"integrator": "verlet"}
+    with pytest.raises(SceneError, match="explicit, implicit") as err:
+        load_scene(d)
+    assert err.value.key == "solver.integrator"
+    d["solver"] = {"integrator": "implicit", "substeps": 4}
+    with pytest.raises(SceneError, match="unknown key") as err:
+        load_scene(d)
+    assert err.value.key == "solver.substeps"
+
+
+def test_implicit_scene_runs_the_implicit_solver_one_step_a_frame(scene_dict):
+    from surgical_cut import Simulation
+    from surgical_cut.meshless import ImplicitSolver
+
+    d = copy.deepcopy(scene_dict)
+    d["solver"] = {"integrator": "implicit"}
+    sim = Simulation(load_scene(d), device="cpu")
+    stats = sim.step(1 / 60)
+    assert isinstance(sim.solver, ImplicitSolver)
+    assert stats.solver.substeps == 1 and stats.solver.iterations > 0

@@ -393,6 +393,37 @@ def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.ve
         pair_force[k] = sv * d[k] + (ksv * c[k]) * (x[nb] - rest[nb] - ui - grad * xij)
 
 
+@wp.func
+def compute_tool_contact(p: wp.vec3, v: wp.vec3, m: float, dt: float,
+                         tool: wp.array(dtype=wp.vec3), tool_radius: float, alpha: float,
+                         wrench: wp.array(dtype=wp.vec3), counters: wp.array(dtype=wp.int32)):
+    """A phyxel of mass ``m`` [kg] that a step of ``dt`` [s] took to ``p`` [m] at velocity
+    ``v`` [m/s], inside the tool capsule (see ``integrate_phyxels``), moves onto its
+    surface with a velocity that matches; the impulse, with the sign of the tissue's push on
+    the tool, is summed into ``wrench`` and ``counters[2]`` counts the contact. Returns the
+    new (p, v)."""
+    a = wp.lerp(tool[0], tool[2], alpha)
+    b = wp.lerp(tool[1], tool[3], alpha)
+    c = compute_closest_on_segment(p, a, b)
+    gap = p - c
+    dist = wp.length(gap)
+    if dist < tool_radius:
+        n = wp.vec3(0.0)
+        if dist > 1.0e-9:
+            n = gap / dist
+        else:  # on the axis: leave sideways
+            n = wp.normalize(wp.cross(b - a, wp.vec3(0.577, 0.578, 0.577)))
+        surface = c + tool_radius * n
+        push = surface - p
+        impulse = -(m / dt) * push
+        wp.atomic_add(wrench, 0, impulse)
+        wp.atomic_add(wrench, 1, wp.cross(surface - wp.lerp(tool[4], tool[5], alpha),
+                                          impulse))
+        wp.atomic_add(counters, 2, 1)
+        return surface, v + push / dt
+    return p, v
+
+
 @wp.kernel
 def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec3),
                       mass: wp.array(dtype=float), fixed: wp.array(dtype=wp.int32),
@@ -433,26 +464,7 @@ def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec
         wp.atomic_add(counters, 1, 1)
     p = x_in[j] + dt * v
     if tool_radius > 0.0:
-        a = wp.lerp(tool[0], tool[2], alpha)
-        b = wp.lerp(tool[1], tool[3], alpha)
-        c = compute_closest_on_segment(p, a, b)
-        gap = p - c
-        dist = wp.length(gap)
-        if dist < tool_radius:
-            n = wp.vec3(0.0)
-            if dist > 1.0e-9:
-                n = gap / dist
-            else:  # on the axis: leave sideways
-                n = wp.normalize(wp.cross(b - a, wp.vec3(0.577, 0.578, 0.577)))
-            surface = c + tool_radius * n
-            push = surface - p
-            v += push / dt
-            impulse = -(m / dt) * push
-            wp.atomic_add(wrench, 0, impulse)
-            wp.atomic_add(wrench, 1, wp.cross(surface - wp.lerp(tool[4], tool[5], alpha),
-                                              impulse))
-            wp.atomic_add(counters, 2, 1)
-            p = surface
+        p, v = compute_tool_contact(p, v, m, dt, tool, tool_radius, alpha, wrench, counters)
     x_out[j] = p
     v_out[j] = v
 
@@ -582,11 +594,363 @@ def compute_max_speed(v: wp.array(dtype=wp.vec3), fastest: wp.array(dtype=float)
 def pack_frame_record(counters: wp.array(dtype=wp.int32), wrench: wp.array(dtype=wp.vec3),
                       fastest: wp.array(dtype=float), record: wp.array(dtype=wp.float64)):
     """What a frame of substeps tells the host, in one array so that it costs one copy:
-    (inverted, clamped, contacts, force impulse [N s] (3), torque impulse [N m s] (3),
-    largest speed [m/s]). float64: the counts (phyxel-substeps) pass 2^24 at 1M phyxels."""
-    for k in range(3):
+    the four ``counters`` (inverted, clamped, contacts, CG iterations), force impulse
+    [N s] (3), torque impulse [N m s] (3), largest speed [m/s]. float64: the counts
+    (phyxel-substeps) pass 2^24 at 1M phyxels."""
+    for k in range(4):
         record[k] = wp.float64(counters[k])
     for a in range(3):
-        record[3 + a] = wp.float64(wrench[0][a])
-        record[6 + a] = wp.float64(wrench[1][a])
-    record[9] = wp.float64(fastest[0])
+        record[4 + a] = wp.float64(wrench[0][a])
+        record[7 + a] = wp.float64(wrench[1][a])
+    record[10] = wp.float64(fastest[0])
+
+
+# -- the implicit step (``implicit.py``): backward Euler, one Newton step, solved by CG ------
+
+
+@wp.kernel
+def compute_phyxel_tangents(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
+                            base: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32),
+                            stride: int, neighbours: wp.array(dtype=wp.int32),
+                            d: wp.array(dtype=wp.vec3), plastic: wp.array(dtype=wp.mat33),
+                            lam_stvk: float, mu: float,
+                            deformation: wp.array(dtype=wp.mat33),
+                            stress: wp.array(dtype=wp.mat33),
+                            cofactor: wp.array(dtype=wp.mat33)):
+    """What the stiffness of phyxel i at ``x`` needs, frozen for a step: F_i [-], the second
+    Piola-Kirchhoff stress S_i [Pa] of its elastic strain, with its
+    negative eigenvalues dropped, and cof(F_i) [-].
+
+    Dropping them (and the volume term's (det F - 1) d cof F) keeps the stiffness positive
+    semi-definite (a Gauss-Newton tangent), which CG needs; the step stays consistent, as
+    the right-hand side uses the exact force."""
+    i = wp.tid()
+    f = wp.identity(n=3, dtype=float) + compute_displacement_gradient(
+        i, rest, x, base, degree, stride, neighbours, d)
+    strain = 0.5 * (wp.transpose(f) * f - wp.identity(n=3, dtype=float))
+    if plastic.shape[0] > 0:
+        strain -= plastic[i]
+    s = (lam_stvk * wp.trace(strain)) * wp.identity(n=3, dtype=float) + (2.0 * mu) * strain
+    q = wp.mat33()
+    lam = wp.vec3()
+    wp.eig3(s, q, lam)
+    positive = wp.mat33(0.0)
+    for col in range(3):
+        if lam[col] > 0.0:
+            axis = wp.vec3(q[0, col], q[1, col], q[2, col])
+            positive += lam[col] * wp.outer(axis, axis)
+    deformation[i] = f
+    stress[i] = positive
+    cofactor[i] = compute_cofactor(f)
+
+
+@wp.kernel
+def apply_phyxel_stiffness(rest: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3),
+                           base: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32),
+                           stride: int, neighbours: wp.array(dtype=wp.int32),
+                           d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
+                           c: wp.array(dtype=float), c_moment: wp.array(dtype=wp.mat33),
+                           c_sum: wp.array(dtype=wp.vec3), volume: wp.array(dtype=float),
+                           lam_stvk: float, mu: float, kv: float, ks: float,
+                           deformation: wp.array(dtype=wp.mat33),
+                           stress: wp.array(dtype=wp.mat33),
+                           cofactor: wp.array(dtype=wp.mat33),
+                           own_force: wp.array(dtype=wp.vec3),
+                           pair_force: wp.array(dtype=wp.vec3)):
+    """The force change [N] of a displacement change ``p`` [m] (df = -K p), in the layout of
+    ``compute_phyxel_forces`` (own term, pair terms the neighbours receive negated): its
+    formulas with each quantity replaced by its derivative along p, with the frozen
+    tangents of ``compute_phyxel_tangents``:
+    dD = sum_j (p_j - p_i) d_ij^T, dE = sym(F^T dD), dP = dD S+ + F ((lam - kv) tr dE I +
+    2 mu dE) + kv (cof F : dD) cof F; the stabilisation term is quadratic, its derivative
+    exact."""
+    i = wp.tid()
+    pi = p[i]
+    grad = wp.mat33(0.0)
+    moment = wp.mat33(0.0)
+    moved = wp.vec3(0.0)
+    for slot in range(degree[i]):
+        k = base[i] + slot * stride
+        nb = neighbours[k]
+        dp = p[nb] - pi
+        grad += wp.outer(dp, d[k])
+        moment += c[k] * wp.outer(dp, rest[nb] - rest[i])
+        moved += c[k] * dp
+    f = deformation[i]
+    cof = cofactor[i]
+    de = 0.5 * (wp.transpose(f) * grad + wp.transpose(grad) * f)
+    ds = (lam_stvk * wp.trace(de)) * wp.identity(n=3, dtype=float) + (2.0 * mu) * de
+    sv = volume[i] * (grad * stress[i] + f * ds + (kv * wp.ddot(cof, grad)) * cof)
+    ksv = ks * volume[i]
+    sv -= ksv * (moment - grad * c_moment[i])
+    own_force[i] = sv * d_sum[i] + ksv * (moved - grad * c_sum[i])
+    for slot in range(degree[i]):
+        k = base[i] + slot * stride
+        nb = neighbours[k]
+        pair_force[k] = sv * d[k] + (ksv * c[k]) * (p[nb] - pi - grad * (rest[nb] - rest[i]))
+
+
+@wp.func
+def compute_gathered_force(j: int, own_force: wp.array(dtype=wp.vec3),
+                           pair_force: wp.array(dtype=wp.vec3),
+                           rev_base: wp.array(dtype=wp.int32),
+                           rev_degree: wp.array(dtype=wp.int32), stride: int,
+                           rev_edge: wp.array(dtype=wp.int32)):
+    """Phyxel j's force [N]: its own term less the pair terms of the rows listing it."""
+    force = own_force[j]
+    for slot in range(rev_degree[j]):
+        force -= pair_force[rev_edge[rev_base[j] + slot * stride]]
+    return force
+
+
+@wp.kernel
+def apply_implicit_matrix(x: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float),
+                          fixed: wp.array(dtype=wp.int32), own_force: wp.array(dtype=wp.vec3),
+                          pair_force: wp.array(dtype=wp.vec3),
+                          rev_base: wp.array(dtype=wp.int32),
+                          rev_degree: wp.array(dtype=wp.int32), stride: int,
+                          rev_edge: wp.array(dtype=wp.int32), mass_scale: float, dt2: float,
+                          z: wp.array(dtype=wp.vec3)):
+    """z = A x with A = mass_scale M + dt2 K (the stiffness part: -df from
+    ``apply_phyxel_stiffness`` of x, gathered here); identity rows for fixed phyxels."""
+    j = wp.tid()
+    if fixed[j] != 0:
+        z[j] = x[j]
+        return
+    z[j] = (mass_scale * mass[j]) * x[j] - dt2 * compute_gathered_force(
+        j, own_force, pair_force, rev_base, rev_degree, stride, rev_edge)
+
+
+@wp.kernel
+def compute_implicit_rhs(v: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float),
+                         fixed: wp.array(dtype=wp.int32), own_force: wp.array(dtype=wp.vec3),
+                         pair_force: wp.array(dtype=wp.vec3), own_kv: wp.array(dtype=wp.vec3),
+                         pair_kv: wp.array(dtype=wp.vec3), rev_base: wp.array(dtype=wp.int32),
+                         rev_degree: wp.array(dtype=wp.int32), stride: int,
+                         rev_edge: wp.array(dtype=wp.int32), gravity: wp.vec3, damping: float,
+                         dt: float, rhs: wp.array(dtype=wp.vec3)):
+    """b = dt (f + M g - c M v) - dt^2 K v [N s]: backward Euler's
+    (M (1 + c dt) + dt^2 K) dv = b linearised at the step's start (``own_kv``/``pair_kv``
+    hold -K v in the force layout); 0 for fixed phyxels."""
+    j = wp.tid()
+    if fixed[j] != 0:
+        rhs[j] = wp.vec3(0.0)
+        return
+    m = mass[j]
+    f = compute_gathered_force(j, own_force, pair_force, rev_base, rev_degree, stride, rev_edge)
+    kv = compute_gathered_force(j, own_kv, pair_kv, rev_base, rev_degree, stride, rev_edge)
+    rhs[j] = dt * (f + m * gravity - (damping * m) * v[j]) + (dt * dt) * kv
+
+
+@wp.kernel
+def compute_implicit_diagonal(d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
+                              mass: wp.array(dtype=float), fixed: wp.array(dtype=wp.int32),
+                              rev_base: wp.array(dtype=wp.int32),
+                              rev_degree: wp.array(dtype=wp.int32), stride: int,
+                              rev_edge: wp.array(dtype=wp.int32),
+                              slot_owner: wp.array(dtype=wp.int32),
+                              volume: wp.array(dtype=float), modulus: float, mass_scale: float,
+                              dt2: float, inverse: wp.array(dtype=float)):
+    """Jacobi preconditioner of the implicit matrix: 1 / (mass_scale m_j + dt2 k_j) [1/kg],
+    k_j = modulus sum_i vol_i |coefficient of u_j in D_i|^2 [N/m] an isotropic estimate of
+    the diagonal of K (``modulus`` [Pa] the P-wave modulus). (The exact 3 x 3 diagonal
+    blocks were tried: 6 % fewer iterations on the default scene, each dearer.)"""
+    j = wp.tid()
+    if fixed[j] != 0:
+        inverse[j] = 1.0
+        return
+    dj = d_sum[j]
+    k = volume[j] * wp.dot(dj, dj)
+    for s in range(rev_degree[j]):
+        e = rev_edge[rev_base[j] + s * stride]
+        k += volume[slot_owner[e]] * wp.dot(d[e], d[e])
+    inverse[j] = 1.0 / (mass_scale * mass[j] + dt2 * modulus * k)
+
+
+@wp.kernel
+def advance_implicit_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec3),
+                             dv: wp.array(dtype=wp.vec3), normal: wp.array(dtype=wp.vec3),
+                             reaction: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float),
+                             fixed: wp.array(dtype=wp.int32), dt: float, speed_limit: float,
+                             tool: wp.array(dtype=wp.vec3), tool_radius: float, alpha: float,
+                             x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
+                             pressing: wp.array(dtype=wp.int32),
+                             wrench: wp.array(dtype=wp.vec3),
+                             counters: wp.array(dtype=wp.int32)):
+    """v' = v + dv, x' = x + dt v', with the speed clamp of ``integrate_phyxels``. A
+    phyxel that CG held on the tool (``normal`` not 0) passes its ``reaction`` [N s], the
+    tissue's impulse on the tool, to the wrench, and stays ``pressing`` while that pushes
+    the tool (against the normal); one that the step took into the tool unforeseen is moved
+    out as ``integrate_phyxels`` does, and is pressing from then on."""
+    j = wp.tid()
+    pressing[j] = 0
+    if fixed[j] != 0:
+        x_out[j] = x_in[j]
+        v_out[j] = wp.vec3(0.0)
+        return
+    v = v_in[j] + dv[j]
+    speed = wp.length(v)
+    if speed > speed_limit:
+        v *= speed_limit / speed
+        wp.atomic_add(counters, 1, 1)
+    p = x_in[j] + dt * v
+    n = normal[j]
+    if wp.dot(n, n) > 0.0:
+        impulse = reaction[j]
+        wp.atomic_add(wrench, 0, impulse)
+        wp.atomic_add(wrench, 1, wp.cross(p - wp.lerp(tool[4], tool[5], alpha), impulse))
+        wp.atomic_add(counters, 2, 1)
+        if wp.dot(impulse, n) < 0.0:
+            pressing[j] = 1
+    elif tool_radius > 0.0:
+        q, v = compute_tool_contact(p, v, mass[j], dt, tool, tool_radius, alpha, wrench,
+                                    counters)
+        if wp.length(q - p) > 0.0:
+            pressing[j] = 1
+        p = q
+    x_out[j] = p
+    v_out[j] = v
+
+
+# -- preconditioned conjugate gradients of the implicit step: scalars stay on the device --
+#: slots of the CG scalars array (float64)
+CG_RZ, CG_PAP, CG_RZ_NEW, CG_LIMIT = 0, 1, 2, 3
+
+
+@wp.kernel
+def accumulate_dot(a: wp.array(dtype=wp.vec3), b: wp.array(dtype=wp.vec3), count: int,
+                   threads: int, scalars: wp.array(dtype=wp.float64), slot: int):
+    """scalars[slot] += a . b over ``count`` entries: each of the ``threads`` threads sums
+    the entries t, t + threads, ... (coalesced) and adds once, so that few atomics meet on
+    one address."""
+    t = wp.tid()
+    total = wp.float64(0.0)
+    k = t
+    while k < count:
+        total += wp.float64(wp.dot(a[k], b[k]))
+        k += threads
+    wp.atomic_add(scalars, slot, total)
+
+
+@wp.kernel
+def limit_conjugate_gradients(scalars: wp.array(dtype=wp.float64), relative2: float,
+                              floor: float, count: wp.array(dtype=wp.int32),
+                              going: wp.array(dtype=wp.int32)):
+    """CG stops when r.z [J] falls to ``relative2`` times its start or to ``floor`` [J],
+    whichever is larger (a body at rest must not chase round-off), but not before one
+    iteration: a step that skipped a small force would let the body coast on undamped.
+    ``count`` = 0 iterations, ``going`` = 1."""
+    scalars[CG_LIMIT] = wp.max(wp.float64(relative2) * scalars[CG_RZ], wp.float64(floor))
+    count[0] = 0
+    going[0] = 1
+
+
+@wp.func
+def compute_filtered(r: wp.vec3, n: wp.vec3):
+    """r less its component along the contact normal ``n`` (unit, or zero: no contact)."""
+    return r - wp.dot(n, r) * n
+
+
+@wp.kernel
+def predict_tool_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                         pressing: wp.array(dtype=wp.int32), fixed: wp.array(dtype=wp.int32),
+                         dt: float, tool: wp.array(dtype=wp.vec3), tool_radius: float,
+                         alpha: float, margin: float, normal: wp.array(dtype=wp.vec3),
+                         dv: wp.array(dtype=wp.vec3)):
+    """The phyxels that coasting (x + dt v) would take into the tool capsule (see
+    ``integrate_phyxels``), and those that pressed on it last step and would stay within
+    ``margin`` [m] of it, leave the step on its surface: their velocity change along the
+    capsule's outward ``normal`` is prescribed (``dv`` = that change, the start of CG) and
+    CG solves for the rest; ``normal`` = 0 and ``dv`` = 0 elsewhere. (A phyxel left to
+    the after-step projection instead would push with the force a damped step gives it,
+    far below its own.)"""
+    j = wp.tid()
+    normal[j] = wp.vec3(0.0)
+    dv[j] = wp.vec3(0.0)
+    if tool_radius <= 0.0 or fixed[j] != 0:
+        return
+    p = x[j] + dt * v[j]
+    a = wp.lerp(tool[0], tool[2], alpha)
+    b = wp.lerp(tool[1], tool[3], alpha)
+    c = compute_closest_on_segment(p, a, b)
+    gap = p - c
+    dist = wp.length(gap)
+    reach = tool_radius
+    if pressing[j] != 0:
+        reach += margin
+    if dist < reach:
+        n = wp.vec3(0.0)
+        if dist > 1.0e-9:
+            n = gap / dist
+        else:  # on the axis: leave sideways
+            n = wp.normalize(wp.cross(b - a, wp.vec3(0.577, 0.578, 0.577)))
+        normal[j] = n
+        dv[j] = ((tool_radius - dist) / dt) * n
+
+
+@wp.kernel
+def start_conjugate_gradients(rhs: wp.array(dtype=wp.vec3), a_dv: wp.array(dtype=wp.vec3),
+                              normal: wp.array(dtype=wp.vec3), inverse: wp.array(dtype=float),
+                              r: wp.array(dtype=wp.vec3), reaction: wp.array(dtype=wp.vec3),
+                              z: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3)):
+    """From the start ``dv`` (its A dv in ``a_dv``): the residual b - A dv, filtered (its
+    part along a contact normal is the tool's reaction [N s], kept apart), z = p = M^-1 r
+    (the Jacobi preconditioner ``inverse``): Baraff and Witkin's filtered PCG."""
+    j = wp.tid()
+    u = rhs[j] - a_dv[j]
+    r[j] = compute_filtered(u, normal[j])
+    reaction[j] = u - r[j]
+    z[j] = inverse[j] * r[j]
+    p[j] = z[j]
+
+
+@wp.kernel
+def step_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.array(dtype=wp.int32),
+                             inverse: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3),
+                             p: wp.array(dtype=wp.vec3), ap: wp.array(dtype=wp.vec3),
+                             x: wp.array(dtype=wp.vec3), r: wp.array(dtype=wp.vec3),
+                             reaction: wp.array(dtype=wp.vec3), z: wp.array(dtype=wp.vec3)):
+    """x += a p, r -= a S A p (S the contact filter; the filtered part goes to the
+    reaction), z = M^-1 r with a = (r.z) / (p.A p); nothing once CG is done or where p.A p
+    is not positive."""
+    j = wp.tid()
+    rz = scalars[CG_RZ]
+    pap = scalars[CG_PAP]
+    if going[0] == 0 or pap <= wp.float64(0.0):
+        return
+    a = float(rz / pap)
+    step = a * ap[j]
+    kept = compute_filtered(step, normal[j])
+    x[j] = x[j] + a * p[j]
+    r[j] = r[j] - kept
+    reaction[j] = reaction[j] - (step - kept)
+    z[j] = inverse[j] * r[j]
+
+
+@wp.kernel
+def turn_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.array(dtype=wp.int32),
+                             z: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3)):
+    """p = z + (r.z new / r.z) p."""
+    j = wp.tid()
+    if going[0] == 0 or scalars[CG_PAP] <= wp.float64(0.0):
+        return
+    p[j] = z[j] + float(scalars[CG_RZ_NEW] / scalars[CG_RZ]) * p[j]
+
+
+@wp.kernel
+def close_conjugate_gradients(scalars: wp.array(dtype=wp.float64), max_iterations: int,
+                              count: wp.array(dtype=wp.int32), going: wp.array(dtype=wp.int32),
+                              counters: wp.array(dtype=wp.int32)):
+    """After an iteration: r.z takes its new value, the sums restart; ``count[0]`` and
+    ``counters[3]`` count the iterations that moved x, ``going[0]`` turns 0 when CG is done
+    (converged, p.A p not positive, or ``max_iterations``)."""
+    if going[0] == 1 and scalars[CG_PAP] > wp.float64(0.0):
+        count[0] = count[0] + 1
+        counters[3] = counters[3] + 1
+        scalars[CG_RZ] = scalars[CG_RZ_NEW]
+    else:
+        going[0] = 0
+    if scalars[CG_RZ] <= scalars[CG_LIMIT] or count[0] >= max_iterations:
+        going[0] = 0
+    scalars[CG_PAP] = wp.float64(0.0)
+    scalars[CG_RZ_NEW] = wp.float64(0.0)

@@ -97,16 +97,20 @@ def sliced_rows(counts: np.ndarray, stride: int) -> tuple[np.ndarray, int]:
 @dataclass
 class State:
     """Per-step state: positions ``x`` [m] and velocities ``v`` [m/s], (N,) vec3; plastic
-    strain ``plastic`` (N,) mat33, or empty when the material is elastic."""
+    strain ``plastic`` (N,) mat33, or empty when the material is elastic; ``pressing`` (N,)
+    int32, 1 where a phyxel ended the step pressed on the tool (the implicit solver holds
+    such a phyxel on the tool's surface while it keeps pressing)."""
 
     x: wp.array
     v: wp.array
     plastic: wp.array
+    pressing: wp.array
 
     def assign(self, other: "State") -> None:
         """Copies ``other`` into this state's arrays (no allocation)."""
         wp.copy(self.x, other.x)
         wp.copy(self.v, other.v)
+        wp.copy(self.pressing, other.pressing)
         if self.plastic.shape[0]:
             wp.copy(self.plastic, other.plastic)
 
@@ -246,5 +250,6 @@ class Model:
         d = self.device
         plastic_len = self.count if self.plasticity else 0
         return State(wp.clone(self.rest), wp.zeros(self.count, dtype=wp.vec3, device=d),
-                     wp.zeros(plastic_len, dtype=wp.mat33, device=d))
+                     wp.zeros(plastic_len, dtype=wp.mat33, device=d),
+                     wp.zeros(self.count, dtype=wp.int32, device=d))
 

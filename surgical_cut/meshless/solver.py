@@ -75,7 +75,8 @@ class Solver:
         d = model.device
         self.own_force = wp.zeros(max(model.count, 1), dtype=wp.vec3, device=d)
         self.pair_force = wp.zeros(max(model.edge_slots, 1), dtype=wp.vec3, device=d)
-        #: [inverted phyxels, clamped speeds, contacts, -] summed since ``reset_counters``
+        #: [inverted phyxels, clamped speeds, contacts, CG iterations (implicit solvers)]
+        #: summed since ``reset_counters``
         self.counters = wp.zeros(4, dtype=wp.int32, device=d)
         #: tissue-on-tool impulse since ``reset_counters``: (force [N s], torque [N m s])
         self.wrench = wp.zeros(2, dtype=wp.vec3, device=d)
@@ -226,16 +227,19 @@ class SubstepStats:
     force: np.ndarray = None
     torque: np.ndarray = None
     max_speed: float = 0.0
+    iterations: int = 0
 
 
 class Substepper:
     """Runs frames of substeps on one pair of states; ``state`` is the current one.
 
-    On CUDA the frame's launches are captured once per substep count (and set of rigid
-    pieces) as a CUDA graph and replayed (unless ``use_graphs`` is off); on CPU they are
-    launched one by one. Either way the tool capsule is read from ``control.tool`` on the
-    device, and what the host needs back (counters, wrench, fastest speed) is packed on the
-    device into one record: a frame copies the pose in and 80 bytes out.
+    A frame's launches are captured as a graph (CUDA, or Warp's CPU capture) the second time
+    a frame of its kind (substep count and length, contact radius, set of rigid pieces)
+    runs, and replayed from then on (unless ``use_graphs`` is off): a capture costs about
+    two frames launched one by one, and a cut makes kinds that may not come back. Either way
+    the tool capsule is read from ``control.tool`` on the device, and what the host needs
+    back (counters, wrench, fastest speed, CG iterations) is packed on the device into one
+    record: a frame copies the pose in and 88 bytes out.
     """
 
     def __init__(self, solver: Solver, max_substeps: int = MAX_SUBSTEPS,
@@ -246,9 +250,9 @@ class Substepper:
         self.state = solver.model.state()
         self._spare = solver.model.state()
         self._fastest = wp.zeros(1, dtype=float, device=solver.model.device)
-        self._record = wp.zeros(10, dtype=wp.float64, device=solver.model.device)
-        # None until a first frame has run uncaptured (kernels must be loaded before capture)
-        self._graphs: dict[tuple[int, float, float, int], object] | None = None
+        self._record = wp.zeros(11, dtype=wp.float64, device=solver.model.device)
+        self._graphs: dict[tuple[int, float, float, int], object] = {}
+        self._seen: set[tuple[int, float, float, int]] = set()
 
     def reset(self) -> None:
         """Back to rest, zero velocity and plastic strain."""
@@ -262,23 +266,22 @@ class Substepper:
         dt = frame_dt / n
         if n > self.max_substeps:
             n, dt = self.max_substeps, stable
-        device = wp.get_device(solver.model.device)
-        if device.is_cuda and self.use_graphs and self._graphs is not None:
-            key = (n, dt, control.radius, solver.pieces.version)
-            graph = self._graphs.get(key)
-            if graph is None:
-                with wp.ScopedCapture(device=device) as capture:
-                    self._launch(control, n, dt)
-                graph = self._graphs[key] = capture.graph
+        key = (n, dt, control.radius, solver.pieces.version)
+        graph = self._graphs.get(key)
+        if graph is None and self.use_graphs and key in self._seen:
+            with wp.ScopedCapture(device=solver.model.device) as capture:
+                self._launch(control, n, dt)
+            graph = self._graphs[key] = capture.graph
+        if graph is not None:
             wp.capture_launch(graph)
-        else:
+        else:  # a frame of a new kind runs launch by launch (and loads the kernels)
             self._launch(control, n, dt)
-            self._graphs = {}
+            self._seen.add(key)
         record = self._record.numpy()
         sim_time = n * dt
         return SubstepStats(n, dt, sim_time / frame_dt, int(record[0]), int(record[1]),
-                            int(record[2]), record[3:6] / sim_time, record[6:9] / sim_time,
-                            float(record[9]))
+                            int(record[2]), record[4:7] / sim_time, record[7:10] / sim_time,
+                            float(record[10]), int(record[3]))
 
     def settle(self, control: Control, frame_dt: float, speed_tolerance: float,
                max_time: float) -> float:

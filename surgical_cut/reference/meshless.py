@@ -7,7 +7,8 @@ import numpy as np
 
 __all__ = ["support_radii", "neighbour_rows", "kernel_weight", "mls_vectors",
            "stabilisation_weights", "displacement_gradients", "stress_volume", "strain_energy",
-           "elastic_forces", "integrate", "node_displacements"]
+           "elastic_forces", "tangent_stiffness_action", "integrate", "implicit_step",
+           "node_displacements"]
 
 
 def support_radii(points: np.ndarray, queries: np.ndarray, k_min: int, r_max: float,
@@ -128,8 +129,14 @@ def elastic_forces(rest, x, rows, d, c, volume, lam_stvk: float, mu: float, kv: 
     """-dE/dx of ``strain_energy`` [N], (N, 3)."""
     grad = displacement_gradients(rest, x, rows, d)
     sv = stress_volume(grad, volume, lam_stvk, mu, kv)
+    return _assemble(rest, rows, d, c, volume, ks, sv, _misses(rest, x, rows, grad))
+
+
+def _assemble(rest, rows, d, c, volume, ks, sv, misses) -> np.ndarray:
+    """Forces [N] (N, 3) of the stresses ``sv`` (vol P, (N, 3, 3)) and the stabilisation's
+    ``misses`` (e_ij per row)."""
     f = np.zeros((len(rows), 3))
-    for i, (row, miss) in enumerate(zip(rows, _misses(rest, x, rows, grad))):
+    for i, (row, miss) in enumerate(zip(rows, misses)):
         if not len(row):
             continue
         stab = ks * volume[i] * c[i][:, None] * miss
@@ -139,9 +146,47 @@ def elastic_forces(rest, x, rows, d, c, volume, lam_stvk: float, mu: float, kv: 
     return f
 
 
+def tangent_stiffness_action(rest, x, rows, d, c, volume, lam_stvk: float, mu: float,
+                             kv: float, ks: float, p: np.ndarray) -> np.ndarray:
+    """K p [N] (N, 3): the implicit solver's Gauss-Newton tangent of ``elastic_forces`` at
+    ``x`` (the stress's negative eigenvalues and the volume term's (det F - 1) d cof F
+    dropped; exact at rest) applied to displacements ``p`` [m] (N, 3)."""
+    f = np.eye(3) + displacement_gradients(rest, x, rows, d)
+    dgrad = displacement_gradients(rest, rest + p, rows, d)
+    e = 0.5 * (f.transpose(0, 2, 1) @ f - np.eye(3))
+    s = lam_stvk * np.trace(e, axis1=1, axis2=2)[:, None, None] * np.eye(3) + 2 * mu * e
+    lam, vec = np.linalg.eigh(s)
+    s_plus = (vec * np.maximum(lam, 0.0)[:, None, :]) @ vec.transpose(0, 2, 1)
+    cof = np.stack([np.cross(f[:, :, 1], f[:, :, 2]), np.cross(f[:, :, 2], f[:, :, 0]),
+                    np.cross(f[:, :, 0], f[:, :, 1])], axis=2)
+    de = 0.5 * (f.transpose(0, 2, 1) @ dgrad + dgrad.transpose(0, 2, 1) @ f)
+    ds = lam_stvk * np.trace(de, axis1=1, axis2=2)[:, None, None] * np.eye(3) + 2 * mu * de
+    dp = dgrad @ s_plus + f @ ds + (kv * (cof * dgrad).sum(axis=(1, 2)))[:, None, None] * cof
+    sv = volume[:, None, None] * dp
+    return -_assemble(rest, rows, d, c, volume, ks, sv, _misses(rest, rest + p, rows, dgrad))
+
+
 def integrate(x, v, mass, fixed, force, gravity, damping, dt):
     """One symplectic-Euler substep without contact: returns (x', v')."""
     v2 = (v + dt * (force / mass[:, None] + gravity)) / (1.0 + damping * dt)
+    x2 = x + dt * v2
+    x2[fixed], v2[fixed] = x[fixed], 0.0
+    return x2, v2
+
+
+def implicit_step(x, v, mass, fixed, force, stiffness, gravity, damping, dt):
+    """One backward-Euler step without contact, linearised at ``x``, solved exactly:
+    (M (1 + c dt) + dt^2 K) dv = dt (f + M g - c M v) - dt^2 K v on the free phyxels,
+    ``stiffness`` K the dense (3N, 3N) matrix of ``tangent_stiffness_action``. Returns
+    (x', v')."""
+    free = np.repeat(~np.asarray(fixed, bool), 3)
+    m3 = np.repeat(mass, 3)
+    a = np.diag((1.0 + damping * dt) * m3) + dt * dt * stiffness
+    b = dt * ((force + mass[:, None] * gravity).ravel() - damping * m3 * v.ravel()) \
+        - dt * dt * stiffness @ v.ravel()
+    dv = np.zeros(len(m3))
+    dv[free] = np.linalg.solve(a[np.ix_(free, free)], b[free])
+    v2 = v + dv.reshape(-1, 3)
     x2 = x + dt * v2
     x2[fixed], v2[fixed] = x[fixed], 0.0
     return x2, v2

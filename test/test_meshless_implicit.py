@@ -1,0 +1,195 @@
+"""The implicit meshless solver (backward Euler, CG): its tangent stiffness and one step
+against the numpy oracles, the invariants of the tangent, and how it behaves over many
+frames: dissipation, stability at a frame-sized step, the static state, contact."""
+
+import numpy as np
+import pytest
+
+from surgical_cut.meshless import Control, ImplicitSolver, Model, Substepper, sample_phyxels
+from surgical_cut.meshless.implicit import CONTACT_MARGIN_SPACINGS
+from surgical_cut.reference import meshless as ref
+
+from test_meshless_kernels import SPACING, block_scene, host_rows
+from test_meshless_solver import clamped_block, total_energy
+
+
+@pytest.fixture(scope="module")
+def cloud():
+    """A jittered block, its implicit solver and the oracle's view of its rows."""
+    scene = block_scene()
+    model = Model(sample_phyxels(scene, jitter=0.4, seed=3), scene.material, SPACING)
+    rest = model.rest.numpy().astype(np.float64)
+    rows = model.rows(model.neighbours.numpy())
+    d = host_rows(model.d.numpy().astype(np.float64), model)
+    c = host_rows(model.c.numpy().astype(np.float64), model)
+    args = (model.elastic_volume.numpy().astype(np.float64), model.lam_stvk, model.mu,
+            model.kv, model.ks)
+    return model, ImplicitSolver(model, [0, 0, 0], 0.0), rest, rows, d, c, args
+
+
+def strained(model, x):
+    state = model.state()
+    state.x.assign(x.astype(np.float32))
+    return state
+
+
+def test_tangent_at_rest_is_the_derivative_of_the_oracle_forces(cloud):
+    model, solver, rest, rows, d, c, args = cloud
+    p = np.random.default_rng(1).normal(size=rest.shape)
+    eps = 1e-7
+    # K p = -df/dx p, central differences of the oracle forces (float64)
+    fd = -(ref.elastic_forces(rest, rest + eps * p, rows, d, c, *args)
+           - ref.elastic_forces(rest, rest - eps * p, rows, d, c, *args)) / (2 * eps)
+    oracle = ref.tangent_stiffness_action(rest, rest, rows, d, c, *args, p)
+    np.testing.assert_allclose(oracle, fd, atol=1e-6 * np.abs(fd).max())
+    kernel = solver.stiffness_action(p, model.state())
+    np.testing.assert_allclose(kernel, oracle, atol=1e-5 * np.abs(oracle).max())
+
+
+def test_tangent_matches_the_oracle_at_a_strained_state(cloud):
+    model, solver, rest, rows, d, c, args = cloud
+    rng = np.random.default_rng(2)
+    x = rest + rng.normal(size=rest.shape) * 3e-4  # about 10 % strain: stresses of both signs
+    p = rng.normal(size=rest.shape)
+    oracle = ref.tangent_stiffness_action(rest, x, rows, d, c, *args, p)
+    kernel = solver.stiffness_action(p, strained(model, x))
+    np.testing.assert_allclose(kernel, oracle, atol=1e-4 * np.abs(oracle).max())
+
+
+def test_tangent_is_symmetric_semi_definite_and_blind_to_translation(cloud):
+    model, solver, rest, rows, d, c, args = cloud
+    rng = np.random.default_rng(3)
+    state = strained(model, rest + rng.normal(size=rest.shape) * 3e-4)
+    p, q = rng.normal(size=rest.shape), rng.normal(size=rest.shape)
+    kp, kq = solver.stiffness_action(p, state), solver.stiffness_action(q, state)
+    # q.Kp = p.Kq: K is the Hessian of an energy (Gauss-Newton keeps it one)
+    assert (q * kp).sum() == pytest.approx((p * kq).sum(), rel=1e-4)
+    # p.Kp >= 0 for any p: what CG needs (the full tangent is indefinite under compression)
+    for _ in range(20):
+        r = rng.normal(size=rest.shape)
+        assert (r * solver.stiffness_action(r, state)).sum() > 0
+    shift = solver.stiffness_action(np.tile([1.0, -2.0, 0.5], (model.count, 1)), state)
+    assert np.abs(shift).max() < 1e-5 * np.abs(kp).max()
+
+
+def test_one_step_matches_the_oracle_backward_euler_step():
+    model, _ = clamped_block(damping=3.0)
+    gravity = np.array([0.0, -2.0, -9.81])
+    # CG run to convergence: the step itself must be the oracle's
+    solver = ImplicitSolver(model, gravity, 3.0, tolerance=1e-7, max_iterations=1000)
+    rest = model.rest.numpy().astype(np.float64)
+    rng = np.random.default_rng(4)
+    fixed = model.fixed.numpy() != 0
+    x = rest + rng.normal(size=rest.shape) * 1e-4 * ~fixed[:, None]
+    v = rng.normal(size=rest.shape) * 1e-2 * ~fixed[:, None]
+    state, out = strained(model, x), model.state()
+    state.v.assign(v.astype(np.float32))
+    dt = 1 / 60
+    solver.step(state, out, Control("cpu"), dt)
+
+    rows = model.rows(model.neighbours.numpy())
+    d = host_rows(model.d.numpy().astype(np.float64), model)
+    c = host_rows(model.c.numpy().astype(np.float64), model)
+    args = (model.elastic_volume.numpy().astype(np.float64), model.lam_stvk, model.mu,
+            model.kv, model.ks)
+    force = ref.elastic_forces(rest, x, rows, d, c, *args)
+    basis = np.eye(3 * model.count)
+    k = np.column_stack([ref.tangent_stiffness_action(rest, x, rows, d, c, *args,
+                                                      e.reshape(-1, 3)).ravel()
+                         for e in basis])
+    x2, v2 = ref.implicit_step(x, v, model.mass.numpy().astype(np.float64), fixed, force, k,
+                               gravity, 3.0, dt)
+    # float32 forces are good to about 2e-3 of the largest (test_meshless_kernels)
+    np.testing.assert_allclose(out.v.numpy(), v2, atol=3e-3 * np.abs(v2).max())
+    np.testing.assert_allclose(out.x.numpy(), x2, atol=3e-3 * np.abs(v2).max() * dt)
+    # at the default tolerance CG stops early, within a percent of the step
+    solver = ImplicitSolver(model, gravity, 3.0)
+    solver.step(state, out, Control("cpu"), dt)
+    np.testing.assert_allclose(out.v.numpy(), v2, atol=1e-2 * np.abs(v2).max())
+
+
+def test_backward_euler_never_adds_energy_without_damping_or_loads():
+    scene = block_scene(size=(0.016, 0.012, 0.012))
+    model = Model(sample_phyxels(scene, jitter=0.2, seed=7), scene.material, SPACING)
+    solver = ImplicitSolver(model, [0, 0, 0], 0.0)
+    state, spare = model.state(), model.state()
+    rng = np.random.default_rng(0)
+    state.v.assign((rng.normal(size=(model.count, 3)) * 0.02).astype(np.float32))
+    energies = [total_energy(solver, state)]
+    a, b = state, spare
+    for _ in range(120):
+        solver.step(a, b, Control("cpu"), 1 / 60)
+        a, b = b, a
+        energies.append(total_energy(solver, a))
+    assert np.isfinite(energies).all()
+    # numerical damping of what a frame-sized step does not resolve: the energy only falls
+    assert (np.diff(energies) <= 1e-6 * energies[0]).all()
+    assert energies[-1] < 0.5 * energies[0]
+    momentum = (model.mass.numpy()[:, None] * a.v.numpy()).sum(axis=0)
+    start = (model.mass.numpy()[:, None] * state.v.numpy()).sum(axis=0)
+    np.testing.assert_allclose(momentum, start, atol=1e-3 * np.abs(
+        model.mass.numpy()[:, None] * state.v.numpy()).sum())
+
+
+@pytest.mark.parametrize("nu", [0.45, 0.49])
+def test_a_frame_sized_step_is_stable_where_the_explicit_one_needs_hundreds(nu):
+    model, _ = clamped_block(damping=2.0, youngs_modulus=1e5, poisson_ratio=nu)
+    solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 2.0)
+    stepper = Substepper(solver)
+    for _ in range(120):
+        stats = stepper.frame(Control("cpu"), 1 / 60)
+        assert stats.substeps == 1 and stats.time_scale == 1.0 and stats.clamped == 0
+    x = stepper.state.x.numpy()
+    assert np.isfinite(x).all() and np.abs(x - model.rest.numpy()).max() < 1e-3
+    assert stats.max_speed < 1e-3  # [m/s] settled: the sag of a stiff block is static
+
+
+def test_static_sag_equals_the_explicit_solvers():
+    def settled(solver_class):
+        model, _ = clamped_block(damping=30.0)
+        solver = solver_class(model, [0.0, 0.0, -9.81], 30.0)
+        stepper = Substepper(solver)
+        stepper.settle(Control("cpu"), 1 / 60, 1e-5, 5.0)
+        return stepper.state.x.numpy() - model.rest.numpy()
+
+    from surgical_cut.meshless import Solver
+
+    implicit, explicit = settled(ImplicitSolver), settled(Solver)
+    sag = np.abs(explicit[:, 2]).max()
+    assert sag > 1e-4
+    # the same equilibrium f(x) + M g = 0: within the settling tolerance of both
+    np.testing.assert_allclose(implicit, explicit, atol=0.01 * sag)
+
+
+def test_contact_holds_the_pressed_phyxels_on_the_tool_and_feels_their_force():
+    model, _ = clamped_block(damping=10.0, gravity=(0.0, 0.0, 0.0))
+    solver = ImplicitSolver(model, [0.0, 0.0, 0.0], 10.0)
+    stepper = Substepper(solver)
+    control = Control("cpu")
+    top = model.rest.numpy()[:, 2].max()
+    axis_z = top + 0.001  # a blade along y pressed 1 mm into the top row of phyxels
+    blade = np.array([[0.0, -0.006, axis_z], [0.0, 0.006, axis_z], [0.0, 0.0, axis_z]])
+    forces = []
+    for _ in range(30):
+        control.set_tool(blade, blade, 0.002)
+        stats = stepper.frame(control, 1 / 60)
+        forces.append(stats.force[2])
+    assert stats.contacts > 0 and stats.force[2] > 0  # the tissue pushes the tool up
+    assert abs(stats.force[2]) > 10 * np.abs(stats.force[:2]).max()
+    # held, the pressed phyxels push with a steady force (not the on-off of a phyxel that
+    # the step lets back in and the projection pushes out)
+    assert np.ptp(forces[-10:]) < 0.05 * forces[-1]
+    x = stepper.state.x.numpy()
+    t = np.clip(x[:, 1], -0.006, 0.006)
+    dist = np.linalg.norm(x - np.column_stack([np.zeros_like(t), t, np.full_like(t, axis_z)]),
+                          axis=1)
+    assert (dist >= 0.002 - 1e-6).all()  # nobody inside the capsule
+    pressing = stepper.state.pressing.numpy() == 1
+    assert pressing.any() and (dist[pressing] < 0.002 + 1e-6).all()  # held on its surface
+    # drawn back beyond the margin, the tool lets go: no contact, no force, nobody held
+    lift = CONTACT_MARGIN_SPACINGS * model.spacing + 0.003
+    control.set_tool(blade + [0, 0, lift], blade + [0, 0, lift], 0.002)
+    for _ in range(5):
+        stats = stepper.frame(control, 1 / 60)
+    assert stats.contacts == 0 and not stats.force.any()
+    assert not stepper.state.pressing.numpy().any()
