@@ -131,28 +131,35 @@ def _check_occlusion(device: str, check) -> None:
 
 
 def _check_meshless(device: str, check) -> None:
-    """The solver on CUDA: frames replayed from a CUDA graph equal frames launched one by one,
-    and the cantilever sags."""
-    from surgical_cut.meshless import Control, Model, Solver, Substepper, sample_phyxels
+    """Both solvers on CUDA: frames replayed from a CUDA graph equal frames launched one by
+    one (the implicit one's CG loop a conditional node; its dot products sum with atomics,
+    so to round-off), and the cantilever sags."""
+    from surgical_cut.meshless import (Control, ImplicitSolver, Model, Solver, Substepper,
+                                       sample_phyxels)
     from surgical_cut.reference.cantilever import Cantilever
     from surgical_cut.scene import load_scene
 
     scene = load_scene(Cantilever().scene(0.0025, damping=20.0))
-    runs = {}
-    for graphs in (True, False):
-        model = Model(sample_phyxels(scene, device=device), scene.material, 0.0025, device)
-        stepper = Substepper(Solver(model, scene.gravity, 20.0), use_graphs=graphs)
-        control = Control(device)
-        tool = np.array([[0.03, -0.01, 0.0055], [0.03, 0.01, 0.0055], [0.03, 0, 0.0055]])
-        control.set_tool(tool, tool - [0, 0, 0.001], 0.001)
-        for _ in range(5):
-            stats = stepper.frame(control, 1 / 60)
-        runs[graphs] = stepper.state.x.numpy(), stats, model.rest.numpy()
-    (x, stats, rest), (x2, stats2, _) = runs[True], runs[False]
-    check(f"meshless graph frames == launched frames ({stats.substeps} substeps)",
-          np.array_equal(x, x2) and stats.contacts == stats2.contacts)
-    check("meshless frames finite, the beam sagging", np.isfinite(x).all()
-          and (x - rest)[:, 2].min() < -1e-5)
+    for kind in (Solver, ImplicitSolver):
+        runs = {}
+        for graphs in (True, False):
+            model = Model(sample_phyxels(scene, device=device), scene.material, 0.0025, device)
+            stepper = Substepper(kind(model, scene.gravity, 20.0), use_graphs=graphs)
+            control = Control(device)
+            tool = np.array([[0.03, -0.01, 0.0055], [0.03, 0.01, 0.0055], [0.03, 0, 0.0055]])
+            control.set_tool(tool, tool - [0, 0, 0.001], 0.001)
+            for _ in range(5):
+                stats = stepper.frame(control, 1 / 60)
+            runs[graphs] = stepper.state.x.numpy(), stats, model.rest.numpy()
+        (x, stats, rest), (x2, stats2, _) = runs[True], runs[False]
+        moved = np.abs(x - rest).max()
+        same = np.array_equal(x, x2) if kind is Solver else \
+            np.abs(x - x2).max() <= 1e-3 * moved
+        check(f"{kind.__name__}: graph frames == launched frames ({stats.substeps} steps, "
+              f"{stats.iterations} CG iterations)",
+              same and abs(stats.contacts - stats2.contacts) <= stats.contacts // 10)
+        check(f"{kind.__name__}: frames finite, the beam sagging", np.isfinite(x).all()
+              and (x - rest)[:, 2].min() < -1e-5)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,8 @@ import time
 import warp as wp
 
 from bench.machine import describe, device_bench, write_doc
-from surgical_cut.meshless import Control, Model, NodeCoupling, Solver, Substepper, sample_phyxels
+from surgical_cut.meshless import (Control, ImplicitSolver, Model, NodeCoupling, Solver, Substepper,
+                                   sample_phyxels)
 from surgical_cut.reference.cantilever import (Cantilever, euler_bernoulli_tip_deflection,
                                                fem_tip_deflection)
 from surgical_cut.scene import load_scene
@@ -30,12 +31,14 @@ ACROSS = {"cpu": (4, 5, 6, 8), "cuda": (4, 6, 8, 10, 14, 20)}
 FEM_CELLS = (2, 4, 6)  # cells across the height; the last is the reference
 
 
-def tip_deflection(beam: Cantilever, across: int, device: str) -> dict:
+def tip_deflection(beam: Cantilever, across: int, device: str,
+                   integrator: str = "explicit") -> dict:
     spacing = beam.height / across
     scene = load_scene(beam.scene(spacing, damping=175.0))
     t0 = time.perf_counter()
     model = Model(sample_phyxels(scene, device=device), scene.material, spacing, device)
-    solver = Solver(model, scene.gravity, scene.material.damping)
+    kind = ImplicitSolver if integrator == "implicit" else Solver
+    solver = kind(model, scene.gravity, scene.material.damping)
     stepper = Substepper(solver)
     build = time.perf_counter() - t0
     probe = NodeCoupling(model, beam.tip[None])

@@ -6,7 +6,9 @@ paper's scene, and the cost of publishing a big surface. One command, with a pro
     #                                     --parts sweep,paper then --parts scaling: two calls)
     .venv/bin/python -m bench.suite --report            # report from what is in docs/
 
-Measuring writes ``docs/benchmarks-<cpu|cuda>.json`` (the machine's name inside); the report
+Both integrators are measured (``--integrators``): the explicit one into
+``docs/benchmarks-<cpu|cuda>.json``, the implicit one into ``benchmarks-<cpu|cuda>-implicit.json``
+(the machine's name inside); the report
 (``docs/benchmarks.md`` and four PNG charts) is drawn from every such file present, so the
 GPU figures come from a real GPU run and the CPU ones from here, each labelled with its
 machine. Accuracy does not depend on the device (the same kernels): it is measured on the
@@ -64,8 +66,12 @@ class Progress:
         sys.stderr.write("\n")
 
 
-def block_scene(spacing: float, cell: float) -> dict:
-    """The default scene at another resolution (its clamped slabs at least a spacing deep)."""
+INTEGRATORS = ("explicit", "implicit")
+
+
+def block_scene(spacing: float, cell: float, integrator: str = "explicit") -> dict:
+    """The default scene at another resolution (its clamped slabs at least a spacing deep),
+    with the ``integrator``."""
     import yaml
 
     from surgical_cut import default_scene_path
@@ -73,7 +79,14 @@ def block_scene(spacing: float, cell: float) -> dict:
     d = yaml.safe_load(default_scene_path().read_text())
     d["resolution"] = {"phyxel_spacing": spacing, "grid_cell": cell}
     d["fixed_region"]["depth"] = max(d["fixed_region"]["depth"], 1.01 * spacing)
+    d["solver"] = {"integrator": integrator}
     return d
+
+
+def result_path(kind: str, integrator: str) -> Path:
+    """Where one device kind's run of one integrator goes."""
+    return DOCS / (f"benchmarks-{kind}.json" if integrator == "explicit"
+                   else f"benchmarks-{kind}-{integrator}.json")
 
 
 def spacing_for(count: int) -> float:
@@ -113,6 +126,7 @@ def time_frames(scene_dict: dict, device: str, trajectory: str,
         ms = {k: 1e3 * v for k, v in stats.timings.items()}
         ms["frame"] = 1e3 * (time.perf_counter() - t0)
         ms["substep_count"] = stats.solver.substeps
+        ms["iterations"] = stats.solver.iterations
         return ms, stats
 
     start = time.monotonic()
@@ -153,14 +167,14 @@ def cut_error(cell: float) -> dict:
             for case in ("plane", "cylinder")}
 
 
-def elastic_error(spacing: float, fem_tip: float, device: str) -> dict:
+def elastic_error(spacing: float, fem_tip: float, device: str, integrator: str) -> dict:
     """The cantilever's tip against scikit-fem at as many phyxels across its height as the
     default block has at ``spacing`` [m] across its own."""
     from bench.meshless_accuracy import tip_deflection
     from surgical_cut.reference.cantilever import Cantilever
 
     across = max(2, round(BLOCK_HEIGHT / spacing))
-    tip = tip_deflection(Cantilever(), across, device)["tip"]
+    tip = tip_deflection(Cantilever(), across, device, integrator)["tip"]
     return {"across": across, "error": abs(tip / fem_tip - 1)}
 
 
@@ -196,10 +210,11 @@ def _commit() -> str:
         return "unknown"
 
 
-def measure(device: str, out: Path, parts=PARTS) -> None:
-    """Runs the ``parts`` of this device's measurements and writes them into ``out`` (JSON;
-    parts measured earlier and not run again are kept, so a GPU run can be split across
-    calls)."""
+def measure(device: str, out: Path, parts=PARTS, integrator: str = "explicit") -> None:
+    """Runs the ``parts`` of this device's measurements with the ``integrator`` and writes
+    them into ``out`` (JSON; parts measured earlier and not run again are kept, so a GPU run
+    can be split across calls). Cut errors do not depend on the integrator: the explicit
+    run measures them."""
     import warp as wp
 
     from bench.machine import describe
@@ -214,12 +229,14 @@ def measure(device: str, out: Path, parts=PARTS) -> None:
     # cut errors (trimesh, manifold3d) are measured on the CPU machine for the cells of both
     # sweeps; the cantilever runs on the measuring device
     cells = sorted({cell for k in SWEEP for _, cell in SWEEP[k]}, reverse=True)
-    progress = Progress(("sweep" in parts) * (1 + cpu * len(cells) + 3 * len(sweep))
+    cut_errors = cpu and integrator == "explicit"
+    progress = Progress(("sweep" in parts) * (1 + cut_errors * len(cells) + 3 * len(sweep))
                         + ("scaling" in parts) * len(counts) + ("paper" in parts)
                         + ("publish" in parts))
     result = json.loads(out.read_text()) if out.is_file() else {}
     result.update({"machine": describe(), "device": device, "kind": kind,
-                   "commit": _commit(), "bandwidth": copy_bandwidth(device)})
+                   "integrator": integrator, "commit": _commit(),
+                   "bandwidth": copy_bandwidth(device)})
 
     def save() -> None:  # after each measurement: a run cut short keeps what it measured
         out.write_text(json.dumps(result, indent=1) + "\n")
@@ -229,7 +246,7 @@ def measure(device: str, out: Path, parts=PARTS) -> None:
 
         progress.step("scikit-fem cantilever reference")
         fem_tip = fem_tip_deflection(Cantilever(), 6)
-        if cpu:
+        if cut_errors:
             result["cut_error"] = []
             for cell in cells:
                 progress.step(f"cut error at a {cell * 1e3:g} mm cell")
@@ -239,9 +256,10 @@ def measure(device: str, out: Path, parts=PARTS) -> None:
             row = {"spacing": spacing, "cell": cell}
             for trajectory, scene in (("incision", "default"), ("circle", "cylinder")):
                 progress.step(f"{scene} scene at {spacing * 1e3:g} / {cell * 1e3:g} mm")
-                row[scene] = time_frames(block_scene(spacing, cell), device, trajectory)
+                row[scene] = time_frames(block_scene(spacing, cell, integrator), device,
+                                         trajectory)
             progress.step(f"cantilever at {spacing * 1e3:g} mm")
-            row["elastic"] = elastic_error(spacing, fem_tip, device)
+            row["elastic"] = elastic_error(spacing, fem_tip, device, integrator)
             result["sweep"].append(row)
             save()
     if "scaling" in parts:
@@ -250,8 +268,8 @@ def measure(device: str, out: Path, parts=PARTS) -> None:
             spacing = spacing_for(count)
             progress.step(f"scaling: {count:,} phyxels")
             try:
-                frames = time_frames(block_scene(spacing, spacing / 2), device, "incision",
-                                     budget_s=30.0)
+                frames = time_frames(block_scene(spacing, spacing / 2, integrator), device,
+                                     "incision", budget_s=30.0)
             except (MemoryError, RuntimeError) as exc:  # Warp: RuntimeError out of memory
                 result["scaling"].append({"count": count, "error": str(exc)[:200]})
                 break
@@ -260,7 +278,7 @@ def measure(device: str, out: Path, parts=PARTS) -> None:
     if "paper" in parts:
         progress.step("the paper's scene")
         cell, cubes = paper_cell(device)
-        scene = block_scene(0.004, cell)
+        scene = block_scene(0.004, cell, integrator)
         scene["occlusion"] = {"samples_per_side": 16}
         result["paper"] = {"cell": cell, "cubes": cubes,
                            **time_frames(scene, device, "incision")}
@@ -347,13 +365,18 @@ def main() -> int:
     ap.add_argument("--report", action="store_true", help="report only, from docs/*.json")
     ap.add_argument("--parts", default=",".join(PARTS),
                     help=f"what to measure, of {','.join(PARTS)} (default all)")
+    ap.add_argument("--integrators", default=",".join(INTEGRATORS),
+                    help=f"which solvers, of {','.join(INTEGRATORS)} (default both)")
     args = ap.parse_args()
     kind = "cuda" if args.device.startswith("cuda") else "cpu"
-    parts = args.parts.split(",")
+    parts, integrators = args.parts.split(","), args.integrators.split(",")
     if set(parts) - set(PARTS):
         ap.error(f"--parts: unknown {', '.join(sorted(set(parts) - set(PARTS)))}")
+    if set(integrators) - set(INTEGRATORS):
+        ap.error(f"--integrators: unknown {', '.join(sorted(set(integrators) - set(INTEGRATORS)))}")
     if not args.report:
-        measure(args.device, DOCS / f"benchmarks-{kind}.json", parts)
+        for integrator in integrators:
+            measure(args.device, result_path(kind, integrator), parts, integrator)
     if not args.measure:
         from bench.suite_report import write_report
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.suite import DEFAULT, PAPER, summary
+from bench.suite import DEFAULT, INTEGRATORS, PAPER, result_path, summary
 
 STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface", "encode", "publish")
 CHARTS = {"pareto": "benchmarks_speed_accuracy.png", "scaling": "benchmarks_scaling.png",
@@ -21,22 +21,37 @@ GOAL_100K_MS, GOAL_1M_MS, GOAL_CPU_FPS, GOAL_FLOOR = 4.0, 33.0, 60.0, 3.0
 
 
 def _load(docs: Path) -> dict[str, dict]:
+    """The runs present, keyed by file (``cpu``, ``cuda``, ``cpu-implicit``, ...)."""
     runs = {}
     for kind in ("cpu", "cuda"):
-        path = docs / f"benchmarks-{kind}.json"
-        if path.is_file():
-            runs[kind] = json.loads(path.read_text())
+        for integrator in INTEGRATORS:
+            path = docs / result_path(kind, integrator).name
+            if path.is_file():
+                runs[path.stem.removeprefix("benchmarks-")] = json.loads(path.read_text())
     return runs
 
 
 def _label(run: dict) -> str:
     name = run["machine"].split(", GPU ")[-1] if run["kind"] == "cuda" else \
         run["machine"].split(",")[0] + f" ({run['machine'].split(', ')[1]})"
-    return f"{run['kind'].upper()}: {name}"
+    return f"{run['kind'].upper()}: {name}, {run.get('integrator', 'explicit')}"
+
+
+def _of_kind(runs: dict, kind: str) -> list[dict]:
+    return [r for r in runs.values() if r["kind"] == kind]
 
 
 def _cut_errors(runs: dict) -> dict[float, dict]:
-    return {round(r["cell"], 6): r for r in runs.get("cpu", {}).get("cut_error", [])}
+    return {round(r["cell"], 6): r for run in runs.values() for r in run.get("cut_error", [])}
+
+
+def _steps(frame: dict) -> int:
+    """How many passes over the body's edges a frame made: substeps (explicit) or CG
+    iterations plus the step's own few (implicit: forces, v's stiffness, the first
+    residual)."""
+    if frame.get("iterations"):
+        return frame["iterations"] + 3 * frame["substep_count"]
+    return frame["substep_count"]
 
 
 def _pareto(points: list[tuple[float, float]]) -> list[int]:
@@ -107,10 +122,11 @@ def chart_pareto(runs: dict, docs: Path) -> None:
 
 
 def _frame_floor_ms(run: dict, row: dict) -> float | None:
-    """The substeps' memory-bandwidth floor of a cutting frame [ms]."""
+    """The solver's memory-bandwidth floor of a cutting frame [ms]: its passes over the
+    edges (``_steps``), each at least a substep's traffic."""
     from bench.meshless_speed import BYTES_PER_EDGE, BYTES_PER_PHYXEL
 
-    substeps = [f["substep_count"] for f in row["cutting"]]
+    substeps = [_steps(f) for f in row["cutting"]]
     if not substeps:
         return None
     moved = row["phyxels"] * BYTES_PER_PHYXEL + row["edges"] * BYTES_PER_EDGE
@@ -159,18 +175,20 @@ def _stage_medians(frames: list[dict]) -> dict[str, float]:
 def _stage_cases(runs: dict) -> list[tuple[str, dict[str, float]]]:
     """(label, stage medians [ms]) for the default scene on the CPU and 100k on the GPU."""
     cases = []
-    cpu = runs.get("cpu")
-    if cpu:
+    for cpu in _of_kind(runs, "cpu"):
         row = _default_row(cpu)
         stages = _stage_medians(row["default"]["cutting"])
         stages["encode"] = row["default"]["encode_ms"]
-        default = next((p for p in cpu.get("publish", []) if p["triangles"] < 100_000), None)
+        publish = next((r.get("publish") for r in _of_kind(runs, "cpu") if r.get("publish")),
+                       [])
+        default = next((p for p in publish if p["triangles"] < 100_000), None)
         stages["publish"] = default["publish_ms"] if default else 0.0
         cases.append((f"default scene\n{_label(cpu)}", stages))
-    gpu = runs.get("cuda")
-    if gpu:
-        row = min((r for r in gpu["scaling"] if "error" not in r),
-                  key=lambda r: abs(np.log(r["phyxels"] / 1e5)))
+    for gpu in _of_kind(runs, "cuda"):
+        rows = [r for r in gpu.get("scaling", []) if "error" not in r]
+        if not rows:
+            continue
+        row = min(rows, key=lambda r: abs(np.log(r["phyxels"] / 1e5)))
         stages = _stage_medians(row["cutting"])
         stages["encode"] = row["encode_ms"]
         cases.append((f"{row['phyxels'] / 1e3:.0f}k block\n{_label(gpu)}\n(publish not "
@@ -282,22 +300,21 @@ def _frac(value: float | None) -> str:
 
 def _goals(runs: dict) -> list[str]:
     lines = ["## Goals", "", "| goal | measured | verdict |", "|---|---|---|"]
-    cpu, gpu = runs.get("cpu"), runs.get("cuda")
-    if gpu:
-        rows = {r["count"]: r for r in gpu["scaling"] if "error" not in r}
+    for gpu in _of_kind(runs, "cuda"):
+        rows = {r["count"]: r for r in gpu.get("scaling", []) if "error" not in r}
         for count, goal in ((100_000, GOAL_100K_MS), (1_000_000, GOAL_1M_MS)):
             t = summary(rows[count]["cutting"])["median"] if count in rows else None
             lines.append(f"| {count:,} phyxels cutting ≤ {goal:g} ms a frame "
                          f"({_label(gpu)}) | {_ms(t)} ms | {_goal(t, goal)} |")
         if 100_000 in rows:
             r = rows[100_000]
-            per = summary(r["cutting"], "substeps")["median"] / np.median(
-                [f["substep_count"] for f in r["cutting"]])
-            floor = _frame_floor_ms(gpu, r) / np.median([f["substep_count"]
-                                                         for f in r["cutting"]])
-            lines.append(f"| substep within {GOAL_FLOOR:g}x of its bandwidth floor (100k) | "
-                         f"{per / floor:.1f}x | {_goal(per / floor, GOAL_FLOOR)} |")
-    if cpu:
+            passes = np.median([_steps(f) for f in r["cutting"]])
+            per = summary(r["cutting"], "substeps")["median"] / passes
+            floor = _frame_floor_ms(gpu, r) / passes
+            lines.append(f"| solver pass within {GOAL_FLOOR:g}x of its bandwidth floor (100k, "
+                         f"{_label(gpu)}; {passes:.0f} passes a frame) | {per / floor:.1f}x | "
+                         f"{_goal(per / floor, GOAL_FLOOR)} |")
+    for cpu in _of_kind(runs, "cpu"):
         row = _default_row(cpu)
         t = summary(row["default"]["cutting"])["median"]
         lines.append(f"| default scene ≥ {GOAL_CPU_FPS:g} frames/s cutting ({_label(cpu)}) | "
