@@ -193,3 +193,25 @@ def test_contact_holds_the_pressed_phyxels_on_the_tool_and_feels_their_force():
         stats = stepper.frame(control, 1 / 60)
     assert stats.contacts == 0 and not stats.force.any()
     assert not stepper.state.pressing.numpy().any()
+
+
+def test_a_slender_beam_settles_without_swaying():
+    from surgical_cut import load_scene
+    from surgical_cut.meshless import NodeCoupling
+    from surgical_cut.reference.cantilever import Cantilever
+
+    # slow bending is what a CG solve cut short leaves behind: with 100 iterations at most
+    # this tip swung between 1.8 and 3.5 mm about its 2.3 mm sag
+    beam = Cantilever()
+    spacing = beam.height / 5
+    scene = load_scene(beam.scene(spacing, damping=175.0))
+    model = Model(sample_phyxels(scene), scene.material, spacing)
+    solver = ImplicitSolver(model, scene.gravity, 175.0)
+    stepper = Substepper(solver)
+    probe = NodeCoupling(model, beam.tip[None])
+    tips = []
+    for _ in range(40):
+        stepper.frame(Control("cpu"), 0.01)
+        tips.append(-float(probe.displacements(solver, stepper.state)[0].numpy()[0, 2]))
+    assert np.ptp(tips[-15:]) < 0.01 * tips[-1]
+    assert tips[-1] == pytest.approx(2.32e-3, rel=0.02)  # the explicit solver's settled tip

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from surgical_cut import load_scene
-from surgical_cut.meshless import (Control, Model, NodeCoupling, Solver, Substepper,
-                                   sample_phyxels)
+from surgical_cut.meshless import (Control, ImplicitSolver, Model, NodeCoupling, Solver,
+                                   Substepper, sample_phyxels)
 from surgical_cut.meshless.sampling import PhyxelSamples
 from surgical_cut.reference.cantilever import (Cantilever, euler_bernoulli_tip_deflection,
                                                fem_tip_deflection)
@@ -195,12 +195,13 @@ def test_plasticity_keeps_part_of_a_held_deformation():
     assert elastic < 2e-4 and plastic > 3 * elastic
 
 
-def test_cantilever_sags_close_to_fem_and_beam_theory():
+@pytest.mark.parametrize("solver_class", [Solver, ImplicitSolver])
+def test_cantilever_sags_close_to_fem_and_beam_theory(solver_class):
     beam = Cantilever()
     spacing = 0.0025
     scene = load_scene(beam.scene(spacing, damping=175.0))  # about twice omega_1: settles
     model = Model(sample_phyxels(scene), scene.material, spacing)
-    solver = Solver(model, scene.gravity, scene.material.damping)
+    solver = solver_class(model, scene.gravity, scene.material.damping)
     stepper = Substepper(solver)
     control = Control("cpu")
     for _ in range(15):

@@ -48,8 +48,12 @@ CG_TOLERANCE = 1e-3
 #: near rest a looser floor lets errors pile up into a slow sway of the body (seen at
 #: 1e-2: 0.2 mm on the default scene's 2.2 mm sag; at 1e-4, 1 um)...
 CG_FLOOR = 1e-4
-#: ...or after this many iterations.
-CG_ITERATIONS = 100
+#: ...or after this many iterations: a guard that a frame should not reach. Jacobi-
+#: preconditioned CG resolves the stiff, fast modes first and the slow ones last, so a
+#: solve cut short holds the body's slow bending back and it sways instead of settling
+#: (seen with a cap of 100: the cantilever's tip swung between 1.8 and 3.5 mm about its
+#: 2.3 mm sag). The count grows with the step times the highest frequency.
+CG_ITERATIONS = 1000
 #: No phyxel moves faster than this [m/s] (beyond: clamped, counted): a guard against a
 #: runaway, not a stability limit (backward Euler has none). Tissue under a surgeon's tool
 #: moves at cm/s; a piece cut loose reaches 5 m/s only after falling 1.3 m, long after it
