@@ -213,8 +213,8 @@ def _commit() -> str:
 def measure(device: str, out: Path, parts=PARTS, integrator: str = "explicit") -> None:
     """Runs the ``parts`` of this device's measurements with the ``integrator`` and writes
     them into ``out`` (JSON; parts measured earlier and not run again are kept, so a GPU run
-    can be split across calls). Cut errors do not depend on the integrator: the explicit
-    run measures them."""
+    can be split across calls). Cut errors and the cost of publishing do not depend on the
+    integrator: the explicit run measures them."""
     import warp as wp
 
     from bench.machine import describe
@@ -224,7 +224,8 @@ def measure(device: str, out: Path, parts=PARTS, integrator: str = "explicit") -
     wp.init()
     kind = "cuda" if device.startswith("cuda") else "cpu"
     cpu = kind == "cpu"
-    parts = [p for p in parts if p != "publish" or cpu]  # no ROS on the GPU machine
+    # no ROS on the GPU machine; publishing does not depend on the integrator
+    parts = [p for p in parts if p != "publish" or (cpu and integrator == "explicit")]
     sweep, counts = SWEEP[kind], SCALING[kind]
     # cut errors (trimesh, manifold3d) are measured on the CPU machine for the cells of both
     # sweeps; the cantilever runs on the measuring device

@@ -147,7 +147,7 @@ def chart_scaling(runs: dict, docs: Path) -> None:
         ax.plot(n, idle, "s--", color=line.get_color(), alpha=0.7,
                 label=f"{_label(run)}: idle (no poses, settling)")
         ax.plot(n, floor, ":", color=line.get_color(), lw=2,
-                label=f"{_label(run)}: bandwidth floor of the substeps")
+                label=f"{_label(run)}: bandwidth floor of the solver passes")
     ax.axhline(1e3 / 60, color="grey", lw=0.8)
     ax.text(1e3, 1e3 / 60 * 1.1, "60 frames/s", fontsize=8, color="grey")
     ax.set_xscale("log")
@@ -364,22 +364,27 @@ def write_report(docs: Path) -> None:
         lines.append(f"- {' '.join(label.splitlines()[:2])}: {top[0]} "
                      f"{100 * stages[top[0]] / total:.0f} % of a cutting frame, then {top[1]} "
                      f"{100 * stages[top[1]] / total:.0f} %.")
-    lines += ["", "Substeps: the explicit integrator's stability limit (0.7 x 2 / omega_max "
-              "of the body) shrinks the substep with the phyxel spacing and with the P-wave "
-              "speed of a nearly incompressible material (nu = 0.45): about 65 substeps a "
-              "frame for the default scene, 300 for the 100k block. Their floor is drawn in "
-              "the scaling chart; meeting the frame goals needs fewer substeps (an implicit "
-              "or quasi-static solve), not faster ones. On the CPU a substep is "
+    lines += ["", "Solver: the explicit integrator's stability limit (0.7 x 2 / omega_max of "
+              "the body) shrinks the substep with the phyxel spacing and with the P-wave speed "
+              "of a nearly incompressible material (nu = 0.45): about 60 substeps a frame for "
+              "the default scene, 360 for the 100k block, 780 at 1M. The implicit integrator "
+              "(`solver.integrator: implicit`) takes one backward-Euler step a frame and "
+              "solves it by conjugate gradients; an iteration costs about a substep, and it "
+              "needs fewer of them (a few at rest, about 100 while cutting the 100k block), "
+              "so its solver stage is several times shorter at GPU scale; its static states "
+              "are the same (the cantilever errors agree), its dynamics more damped. The "
+              "floors in the scaling chart count a frame's passes over the body's edges "
+              "(substeps, or CG iterations and the step's own three). On the CPU a pass is "
               "single-threaded Warp.",
               "",
               "Cut and encode, at GPU scale: the splitting cubes' table look-up, the update of "
-              "the assembled surface (linear passes over all of it at each cut, no sort "
-              "since this session) and the CDR encoding of the Marker (three points and "
-              "colours per triangle) run in numpy on the host, so they grow with the surface "
-              "(460k triangles for the 100k block at cell = spacing / 2). The goals' frame "
-              "time is `Simulation.step` (the node adds encode and publish; both are in the "
-              "stages chart; `encode` there is the Marker without vertex colours and the "
-              "Mesh, the publishing rows above the node's coloured Marker).", ""]
+              "the assembled surface (linear passes over all of it at each cut) and the CDR "
+              "encoding of the Marker (three points and colours per triangle) run in numpy "
+              "on the host, so they grow with the surface (460k triangles for the 100k block "
+              "at cell = spacing / 2) and bound the implicit runs' cutting frames. The goals' "
+              "frame time is `Simulation.step` (the node adds encode and publish; both are "
+              "in the stages chart; `encode` there is the Marker without vertex colours and "
+              "the Mesh, the publishing rows above the node's coloured Marker).", ""]
     lines += _tables(runs)
     stages = _stage_cases(runs)
     if stages:

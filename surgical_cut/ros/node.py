@@ -453,6 +453,7 @@ class SurgicalCutNode(Node):
             ("rigid_pieces", str(self.sim.solver.pieces.stats.rigid_pieces)),
             ("parked_pieces", str(self.sim.solver.pieces.stats.parked_pieces)),
             ("softened_phyxels", str(self.sim.model.softened)),
+            ("integrator", self.sim.scene.integrator),
             ("substep_ms", f"{1e3 * self.sim.solver.stable_dt:.4f}"),
         ]
         values += [(k, str(v)) for k, v in self._cut_totals.items()]
