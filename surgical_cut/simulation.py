@@ -324,7 +324,7 @@ class Simulation:
         rest = rest + OCCLUSION_NUDGE * self.model.spacing * self.body.nudge_direction
         self._cuts.append(rest)
         self._cut_mesh = cut_mesh(np.concatenate(self._cuts), self.device)
-        self._coupling = None  # nodes see fewer phyxels now (and may be new)
+        self._fresh_cuts.append(rest)  # nodes see fewer phyxels now (and may be new)
         stats.occlusion = self.occlusion.update(rest)
         stats.timings["occlusion"] = time.perf_counter() - t0
         if stats.occlusion.rows:
@@ -337,8 +337,14 @@ class Simulation:
     def _deform_surface(self) -> None:
         """Moves the surface with the phyxels: grid nodes by eq. 5, vertices from nodes."""
         nodes = self.body.node_positions()
-        if self._coupling is None or self._coupling.count != len(nodes):
-            self._coupling = NodeCoupling(self.model, nodes, self._cut_mesh)
+        if self._coupling is None:
+            self._coupling = NodeCoupling(self.model, nodes, self._cut_mesh,
+                                          self.body.node_keys())
+        elif self._fresh_cuts:
+            self._coupling = self._coupling.update(
+                self.body.node_keys(), nodes, self._cut_mesh,
+                cut_mesh(np.concatenate(self._fresh_cuts), self.device))
+        self._fresh_cuts = []
         node_u, node_grad = self._coupling.displacements(self.solver, self.substepper.state)
         vertices = self.body.deform(node_u, node_grad)
         if (self._reported is None or len(self._reported) != len(vertices)
@@ -417,6 +423,7 @@ class Simulation:
         self._surface_dirty = True
         self._coupling: NodeCoupling | None = None
         self._cuts: list[np.ndarray] = []  # rest-space cut triangles, per cut
+        self._fresh_cuts: list[np.ndarray] = []  # those the surface coupling has not seen
         self._blade_rest: np.ndarray | None = None  # the last sweep's end, rest space
         self._cut_mesh = None
         self._reported: np.ndarray | None = None

@@ -234,3 +234,30 @@ def test_circle_cuts_out_a_cylinder_that_falls_free(sim):
     outer = np.hypot(rest[:, 0], rest[:, 1]) > 0.016
     assert drop[inner].mean() < -0.02 and drop[outer].mean() > -0.004  # [m] it falls, alone
     assert sim.solver.pieces.stats.pieces >= 2
+
+
+def test_the_surface_coupling_updated_cut_by_cut_equals_one_built_at_once(sim):
+    from surgical_cut.meshless import NodeCoupling
+    from surgical_cut.trajectories import make_trajectory
+
+    sim.reset()
+    traj = make_trajectory("incision", sim.scene.bounds, speed=0.05)
+    t, updates = 0.0, 0
+    while t < 0.6 * traj.duration:
+        for s in np.arange(t, t + 1 / 60, 1 / 1000):
+            p, q = traj.pose(s)
+            sim.push_tool_pose(s, p[0], q[0])
+        before = sim._coupling
+        sim.step(1 / 60)
+        updates += before is not None and sim._coupling is not before
+        t += 1 / 60
+    assert updates > 5 and len(sim._cuts) > 5
+    got = sim._coupling
+    want = NodeCoupling(sim.model, sim.body.node_positions(), sim._cut_mesh,
+                        sim.body.node_keys())
+    assert np.array_equal(got.keys, want.keys)
+    assert np.array_equal(got.offsets.numpy(), want.offsets.numpy())
+    assert np.array_equal(got.phyxels.numpy(), want.phyxels.numpy())
+    assert np.array_equal(got.weights.numpy(), want.weights.numpy())
+    assert (got.weights.numpy() == 0).sum() > 100  # the cut hid pairs from nodes
+    assert got.blind == want.blind and got.alone == want.alone

@@ -146,19 +146,28 @@ def weigh_touched_pairs(touched_slot: wp.array(dtype=wp.int32),
 @wp.kernel
 def hide_node_phyxels(mesh: wp.uint64, points: wp.array(dtype=wp.vec3),
                       rest: wp.array(dtype=wp.vec3), offsets: wp.array(dtype=wp.int32),
-                      phyxels: wp.array(dtype=wp.int32), weights: wp.array(dtype=float),
-                      blind: wp.array(dtype=wp.int32)):
+                      phyxels: wp.array(dtype=wp.int32), raw: wp.array(dtype=float),
+                      weights: wp.array(dtype=float), blind: wp.array(dtype=wp.int32)):
     """§7 surfel-phyxel bounds: a point keeps only the phyxels it sees past the cut
-    triangles. A point that would see none keeps them all and is counted in ``blind[0]``."""
+    triangles. A point that would see none keeps them all, with their ``raw`` kernel
+    weights, and is marked in ``blind[n]`` (a blind point is left as it is).
+
+    Run again with more triangles, it hides what they hide among the phyxels a point still
+    sees (``weights`` > 0): a cut only ever hides more, so rows hidden by the triangles one
+    cut at a time equal rows hidden by all of them at once."""
     n = wp.tid()
+    if blind[n] != 0:
+        return
     seen = int(0)
     for k in range(offsets[n], offsets[n + 1]):
-        if not ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
+        if weights[k] > 0.0 and not ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
             seen += 1
     if seen == 0:
         if offsets[n + 1] > offsets[n]:
-            wp.atomic_add(blind, 0, 1)
+            blind[n] = 1
+            for k in range(offsets[n], offsets[n + 1]):
+                weights[k] = raw[k]
         return
     for k in range(offsets[n], offsets[n + 1]):
-        if ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
+        if weights[k] > 0.0 and ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
             weights[k] = 0.0

@@ -208,6 +208,10 @@ class SplittingCubes:
         """Rest positions [m] (D, 3) of the grid nodes the surface depends on."""
         return self.grid.position(self._surface.nodes)
 
+    def node_keys(self) -> np.ndarray:
+        """Grid keys (D,) int64, sorted, of the nodes of ``node_positions``."""
+        return self._surface.nodes
+
     def deform(self, node_u, node_grad=None) -> np.ndarray:
         """Moves the surface with node displacements.
 
