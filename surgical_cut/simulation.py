@@ -262,10 +262,11 @@ class Simulation:
         rest-space image of the blade from frame to frame, and the cut would wander around
         the phyxels in its way and cut them out. Nor does a blade whose tip is in the
         tissue (its rest-space image, and a contact radius up the blade, inside the body):
-        it has pierced it or stands in its own cut. Otherwise it pushes (and dents).
+        it has pierced it or stands in its own cut; that is decided on the device, so a
+        frame copies only the pose in. Otherwise it pushes (and dents).
         """
         if not path:
-            self._control.radius = 0.0
+            self._control.release()
             return
         tool = self.scene.tool
         ends = np.array([tool.blade_start, tool.blade_end])
@@ -280,12 +281,10 @@ class Simulation:
         across = np.linalg.norm(np.cross(blade, move))
         sideways = across > CUTTING_SLANT * np.linalg.norm(blade) * np.linalg.norm(move)
         radius = tool.shaft_radius + 0.5 * self.model.spacing
-        inside = False
+        self._control.set_tool(start, end, 0.0 if sideways else radius)
         if not sideways:  # a sideways blade pushes nothing anyway: no mapping needed
-            tip = self._rest_map(self.substepper.state, end[:1], self.solver.pieces.piece)
-            up = radius * blade / max(np.linalg.norm(blade), 1e-12)
-            inside = bool(self.body.inside(np.vstack([tip, tip + up])).all())
-        self._control.set_tool(start, end, 0.0 if sideways or inside else radius)
+            self._rest_map.release_pierced(self.substepper.state, self.solver.pieces.piece,
+                                           self._control, self.body.shape_mesh)
 
     def _sweep_to_rest(self, stations: np.ndarray) -> np.ndarray:
         """The frame's blade sweep (stations (S, B + 1, 3), world [m]) as rest-space cut

@@ -138,7 +138,7 @@ def test_large_tool_push_inverts_phyxels_reports_it_and_recovers():
         contacts += stats.contacts
         assert np.isfinite(stepper.state.x.numpy()).all()
     assert contacts > 0
-    control.radius = 0.0
+    control.release()
     for _ in range(120):
         stats = stepper.frame(control, 1 / 60)
     x = stepper.state.x.numpy()
@@ -185,7 +185,7 @@ def test_plasticity_keeps_part_of_a_held_deformation():
         control.set_tool(press, press, 0.003)
         for _ in range(30):
             stepper.frame(control, 1 / 60)
-        control.radius = 0.0
+        control.release()
         for _ in range(60):
             stepper.frame(control, 1 / 60)
         return np.abs(stepper.state.x.numpy() - model.rest.numpy()).max()

@@ -157,6 +157,20 @@ def test_tool_pressed_on_the_top_dents_it_and_feels_the_push(sim):
     assert force[2] > 1e-3  # [N] the tissue pushes the tool up
 
 
+def test_a_tool_whose_tip_is_in_the_tissue_pushes_nothing(sim):
+    sim.reset()
+    # upright, its tip 4 mm below the top and going down along its axis: it has pierced
+    # the tissue, and the device drops its contact (no copy back)
+    top = sim.scene.bounds[1, 2]
+    for k in range(6):
+        sim.push_tool_pose(k / 60, [0.0, 0.0, top - 0.004 - 0.0001 * k], [0, 0, 0, 1])
+        stats = sim.step(1 / 60)
+    assert stats.solver.contacts == 0
+    assert sim._control.radius > 0 and sim._control.tool.numpy()[6, 0] == 0.0
+    force, _ = sim.contact_wrench()
+    assert not force.any()
+
+
 def test_incision_leaves_a_slit_with_two_walls_of_their_own(sim):
     from surgical_cut.trajectories import make_trajectory
 

@@ -162,14 +162,13 @@ class ImplicitSolver(Solver):
                   outputs=[self._inverse], device=d)
         wp.launch(predict_tool_contact, dim=m.count,
                   inputs=[state_in.x, state_in.v, state_in.pressing, m.fixed, dt, control.tool,
-                          control.radius, alpha, CONTACT_MARGIN_SPACINGS * m.spacing],
+                          alpha, CONTACT_MARGIN_SPACINGS * m.spacing],
                   outputs=[self._normal, self._dv], device=d)
         self._solve()
         wp.launch(advance_implicit_phyxels, dim=m.count,
                   inputs=[state_in.x, state_in.v, self._dv, self._normal, self._reaction,
                           m.mass, m.fixed, dt,
-                          IMPLICIT_SPEED_LIMIT, control.tool,
-                          control.radius, alpha],
+                          IMPLICIT_SPEED_LIMIT, control.tool, alpha],
                   outputs=[state_out.x, state_out.v, state_out.pressing, self.wrench,
                            self.counters], device=d)
         self.pieces.project(state_out, dt)

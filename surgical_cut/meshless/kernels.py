@@ -431,7 +431,7 @@ def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec
                       rev_base: wp.array(dtype=wp.int32), rev_degree: wp.array(dtype=wp.int32),
                       stride: int, rev_edge: wp.array(dtype=wp.int32),
                       gravity: wp.vec3, damping: float, dt: float, speed_limit: float,
-                      tool: wp.array(dtype=wp.vec3), tool_radius: float, alpha: float,
+                      tool: wp.array(dtype=wp.vec3), alpha: float,
                       x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
                       wrench: wp.array(dtype=wp.vec3), counters: wp.array(dtype=wp.int32)):
     """One symplectic-Euler substep of a phyxel, with tool contact.
@@ -441,9 +441,10 @@ def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec
     Damping is implicit (``v / (1 + c dt)``). Speeds above ``speed_limit`` [m/s] are clamped
     and counted in ``counters[1]``.
 
-    ``tool`` holds the blade capsule's segment at the frame's start and end, and the tool
-    origin at both: (a0, b0, a1, b1, o0, o1) [m]; this substep sees them blended at ``alpha``.
-    A phyxel inside the capsule (radius ``tool_radius`` [m]) is moved onto its surface with a
+    ``tool`` holds the blade capsule's segment at the frame's start and end, the tool origin
+    at both, (a0, b0, a1, b1, o0, o1) [m], and its radius [m] in ``tool[6][0]`` (0: no
+    contact); this substep sees them blended at ``alpha``.
+    A phyxel inside the capsule is moved onto its surface with a
     velocity that matches; the impulse, with the sign of the tissue's push on the tool, is
     summed into ``wrench`` (force impulse [N s], torque impulse about the tool origin [N m s])
     and ``counters[2]`` counts contacts.
@@ -463,6 +464,7 @@ def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec
         v *= speed_limit / speed
         wp.atomic_add(counters, 1, 1)
     p = x_in[j] + dt * v
+    tool_radius = tool[6][0]
     if tool_radius > 0.0:
         p, v = compute_tool_contact(p, v, m, dt, tool, tool_radius, alpha, wrench, counters)
     x_out[j] = p
@@ -772,7 +774,7 @@ def advance_implicit_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype
                              dv: wp.array(dtype=wp.vec3), normal: wp.array(dtype=wp.vec3),
                              reaction: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float),
                              fixed: wp.array(dtype=wp.int32), dt: float, speed_limit: float,
-                             tool: wp.array(dtype=wp.vec3), tool_radius: float, alpha: float,
+                             tool: wp.array(dtype=wp.vec3), alpha: float,
                              x_out: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3),
                              pressing: wp.array(dtype=wp.int32),
                              wrench: wp.array(dtype=wp.vec3),
@@ -802,8 +804,8 @@ def advance_implicit_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype
         wp.atomic_add(counters, 2, 1)
         if wp.dot(impulse, n) < 0.0:
             pressing[j] = 1
-    elif tool_radius > 0.0:
-        q, v = compute_tool_contact(p, v, mass[j], dt, tool, tool_radius, alpha, wrench,
+    elif tool[6][0] > 0.0:
+        q, v = compute_tool_contact(p, v, mass[j], dt, tool, tool[6][0], alpha, wrench,
                                     counters)
         if wp.length(q - p) > 0.0:
             pressing[j] = 1
@@ -854,8 +856,8 @@ def compute_filtered(r: wp.vec3, n: wp.vec3):
 @wp.kernel
 def predict_tool_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                          pressing: wp.array(dtype=wp.int32), fixed: wp.array(dtype=wp.int32),
-                         dt: float, tool: wp.array(dtype=wp.vec3), tool_radius: float,
-                         alpha: float, margin: float, normal: wp.array(dtype=wp.vec3),
+                         dt: float, tool: wp.array(dtype=wp.vec3), alpha: float,
+                         margin: float, normal: wp.array(dtype=wp.vec3),
                          dv: wp.array(dtype=wp.vec3)):
     """The phyxels that coasting (x + dt v) would take into the tool capsule (see
     ``integrate_phyxels``), and those that pressed on it last step and would stay within
@@ -867,6 +869,7 @@ def predict_tool_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
     j = wp.tid()
     normal[j] = wp.vec3(0.0)
     dv[j] = wp.vec3(0.0)
+    tool_radius = tool[6][0]
     if tool_radius <= 0.0 or fixed[j] != 0:
         return
     p = x[j] + dt * v[j]

@@ -19,17 +19,16 @@ REACH_SPACINGS = 2.5
 SOFT_SPACINGS = 0.5
 
 
-@wp.kernel
-def map_to_rest(grid: wp.uint64, x: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec3),
-                rigid: wp.array(dtype=wp.int32), points: wp.array(dtype=wp.vec3), reach: float,
-                soft: float, out: wp.array(dtype=wp.vec3)):
-    """X = p - sum_j w_j u_j / sum_j w_j, w = (1 - r^2/R^2)^3 over the phyxels within reach
-    R of the deformed point p. A smooth mean on purpose: where the blade's own contact has
-    pushed the tissue apart on both sides, the mean puts the blade back where the tissue
-    was. Phyxels of rigid pieces (``rigid >= 0``: cut off, loose) do not count. A point
-    with no phyxel in reach keeps its position (it is outside the tissue)."""
-    t = wp.tid()
-    p = points[t]
+@wp.func
+def compute_rest_point(grid: wp.uint64, x: wp.array(dtype=wp.vec3),
+                       rest: wp.array(dtype=wp.vec3), rigid: wp.array(dtype=wp.int32),
+                       p: wp.vec3, reach: float, soft: float):
+    """X = p - sum_j w_j u_j / sum_j w_j, w = (1 - r^2/R^2)^3 / (r^2 + soft^2) over the
+    phyxels within reach R of the deformed point p [m]. A smooth mean on purpose: where the
+    blade's own contact has pushed the tissue apart on both sides, the mean puts the blade
+    back where the tissue was. Phyxels of rigid pieces (``rigid >= 0``: cut off, loose) do
+    not count. A point with no phyxel in reach keeps its position (it is outside the
+    tissue)."""
     total = wp.vec3(0.0)
     weight = float(0.0)
     query = wp.hash_grid_query(grid, p, reach)
@@ -43,9 +42,40 @@ def map_to_rest(grid: wp.uint64, x: wp.array(dtype=wp.vec3), rest: wp.array(dtyp
             total += w * (x[j] - rest[j])
             weight += w
     if weight > 0.0:
-        out[t] = p - total / weight
-    else:
-        out[t] = p
+        return p - total / weight
+    return p
+
+
+@wp.kernel
+def map_to_rest(grid: wp.uint64, x: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec3),
+                rigid: wp.array(dtype=wp.int32), points: wp.array(dtype=wp.vec3), reach: float,
+                soft: float, out: wp.array(dtype=wp.vec3)):
+    """Rest positions of deformed points (``compute_rest_point``)."""
+    t = wp.tid()
+    out[t] = compute_rest_point(grid, x, rest, rigid, points[t], reach, soft)
+
+
+@wp.kernel
+def release_pierced_tool(grid: wp.uint64, x: wp.array(dtype=wp.vec3),
+                         rest: wp.array(dtype=wp.vec3), rigid: wp.array(dtype=wp.int32),
+                         shape: wp.uint64, reach: float, soft: float,
+                         tool: wp.array(dtype=wp.vec3)):
+    """A tool whose blade tip at the frame's end (``tool[2]``), mapped to rest space, and the
+    point a contact radius up the blade from it both lie inside the body's initial surface
+    (``shape``, winding number) has pierced the tissue or stands in its own cut: its contact
+    radius (``tool[6][0]``) drops to 0 (see ``Control``)."""
+    radius = tool[6][0]
+    if radius <= 0.0:
+        return
+    tip = compute_rest_point(grid, x, rest, rigid, tool[2], reach, soft)
+    axis = tool[3] - tool[2]
+    up = tip
+    if wp.length(axis) > 0.0:
+        up = tip + radius * wp.normalize(axis)
+    a = wp.mesh_query_point_sign_winding_number(shape, tip, 1.0e10, 2.0, 0.5)
+    b = wp.mesh_query_point_sign_winding_number(shape, up, 1.0e10, 2.0, 0.5)
+    if a.result and a.sign < 0.0 and b.result and b.sign < 0.0:
+        tool[6] = wp.vec3(0.0)
 
 
 class RestMap:
@@ -82,3 +112,16 @@ class RestMap:
                           SOFT_SPACINGS * m.spacing],
                   outputs=[self._out], device=m.device)
         return self._out[:n].numpy().astype(np.float64)
+
+    def release_pierced(self, state: State, rigid: wp.array, control, shape: wp.Mesh) -> None:
+        """Drops ``control``'s contact radius on the device when its blade tip is in the
+        tissue (``release_pierced_tool``): the decision costs no copy."""
+        m = self.model
+        if m.count == 0:
+            return
+        reach = REACH_SPACINGS * m.spacing
+        self._grid.build(state.x, radius=reach)
+        wp.launch(release_pierced_tool, dim=1,
+                  inputs=[self._grid.id, state.x, m.rest, rigid, shape.id, reach,
+                          SOFT_SPACINGS * m.spacing],
+                  outputs=[control.tool], device=m.device)

@@ -40,21 +40,31 @@ SPEED_LIMIT_SPACINGS = 0.5
 class Control:
     """What drives a frame from outside: the tool's contact capsule.
 
-    ``tool`` (6,) vec3 on the device: capsule segment ends at the frame's start and end, and
-    the tool origin at both (a0, b0, a1, b1, o0, o1) [m]; ``radius`` [m], 0 for no contact.
+    ``tool`` (7,) vec3 on the device: the capsule segment's ends at the frame's start and
+    end, the tool origin at both (a0, b0, a1, b1, o0, o1) [m], and (radius [m], 0, 0), the
+    contact radius the kernels use (0: no contact). ``radius`` is the host's copy of the
+    radius ``set_tool`` asked for; the device may lower its own to 0 (a tool whose tip is
+    in the tissue pushes nothing: ``RestMap.release_pierced``), so frames are told apart by
+    the host's.
     """
 
     def __init__(self, device: str):
-        self.tool = wp.zeros(6, dtype=wp.vec3, device=device)
+        self.tool = wp.zeros(7, dtype=wp.vec3, device=device)
         self.radius = 0.0
+        self._seg = np.zeros((7, 3), np.float32)
 
     def set_tool(self, start: np.ndarray, end: np.ndarray, radius: float) -> None:
         """Sets the capsule: ``start``/``end`` are (a, b, origin) (3, 3) [m] at the frame's start
-        and end; ``radius`` [m]."""
-        seg = np.concatenate([np.asarray(start)[:2], np.asarray(end)[:2],
-                              [np.asarray(start)[2], np.asarray(end)[2]]])
-        self.tool.assign(seg.astype(np.float32))
+        and end; ``radius`` [m] (one copy in)."""
+        self._seg[:6] = np.concatenate([np.asarray(start)[:2], np.asarray(end)[:2],
+                                        [np.asarray(start)[2], np.asarray(end)[2]]])
+        self._seg[6] = (radius, 0.0, 0.0)
+        self.tool.assign(self._seg)
         self.radius = float(radius)
+
+    def release(self) -> None:
+        """No contact from now on (the capsule stays where it was)."""
+        self.set_tool(self._seg[[0, 1, 4]], self._seg[[2, 3, 5]], 0.0)
 
 
 class Solver:
@@ -175,7 +185,7 @@ class Solver:
                           self.pair_force, m.rev_base, m.rev_degree, m.edge_stride,
                           m.rev_edge, self.gravity,
                           self.damping, dt, SPEED_LIMIT_SPACINGS * m.spacing / dt,
-                          control.tool, control.radius, alpha],
+                          control.tool, alpha],
                   outputs=[state_out.x, state_out.v, self.wrench, self.counters], device=d)
         self.pieces.project(state_out, dt)
 

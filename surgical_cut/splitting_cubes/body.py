@@ -74,6 +74,11 @@ class SplittingCubes:
 
     # -- construction ------------------------------------------------------------------------
 
+    @property
+    def shape_mesh(self) -> wp.Mesh:
+        """The body's initial surface as a Warp mesh (winding-number queries)."""
+        return self._shape
+
     def inside(self, points: np.ndarray) -> np.ndarray:
         """Whether rest-space points [m] (N, 3) are inside the body's initial surface."""
         points = np.asarray(points, np.float64).reshape(-1, 3)
