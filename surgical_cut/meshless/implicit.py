@@ -30,8 +30,8 @@ import warp as wp
 
 from .kernels import (CG_PAP, CG_RZ, CG_RZ_NEW, accumulate_dot, advance_implicit_phyxels,
                       apply_implicit_matrix, apply_phyxel_stiffness, close_conjugate_gradients,
-                      compute_implicit_diagonal, compute_implicit_rhs, compute_phyxel_forces,
-                      compute_phyxel_tangents, limit_conjugate_gradients, predict_tool_contact,
+                      compute_implicit_diagonal, compute_implicit_rhs, compute_phyxel_tangents,
+                      limit_conjugate_gradients, predict_tool_contact,
                       start_conjugate_gradients, step_conjugate_gradients,
                       turn_conjugate_gradients)
 from .model import Model, State
@@ -138,13 +138,7 @@ class ImplicitSolver(Solver):
             return
         d = m.device
         self._dt = float(dt)
-        yld, creep, cap = m.plastic_numbers
-        wp.launch(compute_phyxel_forces, dim=m.count,
-                  inputs=[m.rest, state_in.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
-                          m.d, m.d_sum, m.c, m.c_moment, m.c_sum, m.elastic_volume,
-                          m.lam_stvk, m.mu, m.kv, m.ks, yld, creep, cap, dt, state_in.plastic],
-                  outputs=[state_out.plastic, self.own_force, self.pair_force, self.counters],
-                  device=d)
+        self._elastic_forces(state_in, state_out, dt)
         wp.launch(compute_phyxel_tangents, dim=m.count,
                   inputs=[m.rest, state_in.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
                           m.d, state_out.plastic, m.lam_stvk, m.mu],

@@ -394,6 +394,16 @@ def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.ve
 
 
 @wp.func
+def compute_speed_clamp(v: wp.vec3, speed_limit: float, counters: wp.array(dtype=wp.int32)):
+    """``v`` [m/s] at most ``speed_limit`` long; a clamp is counted in ``counters[1]``."""
+    speed = wp.length(v)
+    if speed > speed_limit:
+        wp.atomic_add(counters, 1, 1)
+        return v * (speed_limit / speed)
+    return v
+
+
+@wp.func
 def compute_tool_contact(p: wp.vec3, v: wp.vec3, m: float, dt: float,
                          tool: wp.array(dtype=wp.vec3), tool_radius: float, alpha: float,
                          wrench: wp.array(dtype=wp.vec3), counters: wp.array(dtype=wp.int32)):
@@ -458,11 +468,8 @@ def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec
     force = m * gravity + own_force[j]
     for slot in range(rev_degree[j]):
         force -= pair_force[rev_edge[rev_base[j] + slot * stride]]
-    v = (v_in[j] + (dt / m) * force) / (1.0 + damping * dt)
-    speed = wp.length(v)
-    if speed > speed_limit:
-        v *= speed_limit / speed
-        wp.atomic_add(counters, 1, 1)
+    v = compute_speed_clamp((v_in[j] + (dt / m) * force) / (1.0 + damping * dt), speed_limit,
+                            counters)
     p = x_in[j] + dt * v
     tool_radius = tool[6][0]
     if tool_radius > 0.0:
@@ -790,11 +797,7 @@ def advance_implicit_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype
         x_out[j] = x_in[j]
         v_out[j] = wp.vec3(0.0)
         return
-    v = v_in[j] + dv[j]
-    speed = wp.length(v)
-    if speed > speed_limit:
-        v *= speed_limit / speed
-        wp.atomic_add(counters, 1, 1)
+    v = compute_speed_clamp(v_in[j] + dv[j], speed_limit, counters)
     p = x_in[j] + dt * v
     n = normal[j]
     if wp.dot(n, n) > 0.0:

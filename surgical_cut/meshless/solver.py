@@ -173,13 +173,7 @@ class Solver:
         if m.count == 0:
             return
         d = m.device
-        yld, creep, cap = m.plastic_numbers
-        wp.launch(compute_phyxel_forces, dim=m.count,
-                  inputs=[m.rest, state_in.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
-                          m.d, m.d_sum, m.c, m.c_moment, m.c_sum, m.elastic_volume,
-                          m.lam_stvk, m.mu, m.kv, m.ks, yld, creep, cap, dt, state_in.plastic],
-                  outputs=[state_out.plastic, self.own_force, self.pair_force, self.counters],
-                  device=d)
+        self._elastic_forces(state_in, state_out, dt)
         wp.launch(integrate_phyxels, dim=m.count,
                   inputs=[state_in.x, state_in.v, m.mass, m.fixed, self.own_force,
                           self.pair_force, m.rev_base, m.rev_degree, m.edge_stride,
@@ -188,6 +182,18 @@ class Solver:
                           control.tool, alpha],
                   outputs=[state_out.x, state_out.v, self.wrench, self.counters], device=d)
         self.pieces.project(state_out, dt)
+
+    def _elastic_forces(self, state_in: State, state_out: State, dt: float) -> None:
+        """The elastic forces of ``state_in`` into ``own_force``/``pair_force`` (and its
+        plastic flow over ``dt`` [s] into ``state_out``)."""
+        m = self.model
+        yld, creep, cap = m.plastic_numbers
+        wp.launch(compute_phyxel_forces, dim=m.count,
+                  inputs=[m.rest, state_in.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
+                          m.d, m.d_sum, m.c, m.c_moment, m.c_sum, m.elastic_volume,
+                          m.lam_stvk, m.mu, m.kv, m.ks, yld, creep, cap, dt, state_in.plastic],
+                  outputs=[state_out.plastic, self.own_force, self.pair_force, self.counters],
+                  device=m.device)
 
     def gradients(self, state: State, out: wp.array | None = None) -> wp.array:
         """Displacement gradients D_i [-] (N,) mat33 of ``state``."""
