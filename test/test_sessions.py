@@ -58,6 +58,14 @@ class Checker:
                   and self.status.get("frames_queued") == "0", timeout_s, "the node", [proc])
 
 
+def _settled(status: dict, sent: int) -> bool:
+    """The stream is stale and every one of ``sent`` poses is taken or counted lost. (The
+    node can call a stream stale while its last poses still wait in the middleware behind a
+    long frame: the counts catch up a status later.)"""
+    return status.get("stream") == "stale" and \
+        int(status["poses_accepted"]) + int(status["poses_lost"]) >= sent
+
+
 def _stop(proc):
     proc.send_signal(signal.SIGINT)
     assert proc.wait(60) == 0, proc.stderr.read()[-3000:]
@@ -240,11 +248,11 @@ def test_1khz_stream_keeps_up_without_growing_lag_for_30_s(
             "lead_in": 0.5, "rate": 1000.0}, env=ros_env)
         checker.wait(lambda: tool.poll() is not None, 90.0, "the fake tool", [node])
         assert tool.returncode == 0, tool.stderr.read()
-        checker.wait(lambda: checker.status.get("stream") == "stale", 30.0, "the node", [node])
+        published = 500 + 30_000 + 1
+        checker.wait(lambda: _settled(checker.status, published), 30.0, "the node", [node])
         accepted, lost = int(checker.status["poses_accepted"]), checker.status["poses_lost"]
     finally:
         checker.node.destroy_node()
-    published = 500 + 30_000 + 1
     assert accepted == published and lost == "0"
     assert len(lags) > 0.99 * published  # best-effort wrenches: a few may drop here
     t = (np.array(stamps) - stamps[0]) * 1e-9
@@ -273,7 +281,7 @@ def test_burst_of_10k_poses_is_counted_and_survived(rclpy_context, ros_env, proc
         for k in range(n):
             msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 1000 * (k + 1)
             pub.publish(msg)
-        checker.wait(lambda: checker.status.get("stream") == "stale", 30.0, "the node", [node])
+        checker.wait(lambda: _settled(checker.status, n), 30.0, "the node", [node])
         s = checker.status
     finally:
         checker.node.destroy_node()
