@@ -1,5 +1,5 @@
 """Implicit meshless solver: backward Euler, linearised at each step's start (one Newton
-step) and solved matrix-free by Warp's conjugate gradients (``warp.optim.linear.cg``).
+step) and solved matrix-free by conjugate gradients on the device.
 
 The explicit solver's substep shrinks with the spacing and the P-wave speed (65 a frame for
 the default scene, 364 for a 100k-phyxel block); this one takes a frame-sized step,
@@ -15,10 +15,10 @@ the explicit solver keeps. The static state is the same (its right-hand side is 
 force).
 
 CG (Jacobi-preconditioned) keeps its scalars on the device and stops when r.z falls to
-``CG_TOLERANCE``^2 of its start (or of the gravity step's scale, whichever is larger) or
-after ``CG_ITERATIONS``. Captured in a CUDA graph, the loop is a conditional node: a frame
-is still one graph with no copy. (Warp's ``warp.optim.linear.cg`` does the same on CUDA,
-but its tiled dot products take milliseconds each on the CPU.)
+``CG_TOLERANCE``^2 of its start or ``CG_FLOOR``^2 of the gravity step's, whichever is
+larger, or after ``CG_ITERATIONS``. Captured in a graph, the loop is a conditional node: a
+frame is still one graph with no copy. (Warp's ``warp.optim.linear.cg`` does the same on
+CUDA, but its tiled dot products take milliseconds each on the CPU.)
 """
 
 from __future__ import annotations
