@@ -35,29 +35,38 @@ class NodeCoupling:
 
     def __init__(self, model: Model, points: np.ndarray, cuts: wp.Mesh | None = None,
                  keys: np.ndarray | None = None):
-        self.model = model
         d = model.device
         pts = np.asarray(points, np.float64).reshape(-1, 3)
-        self.keys = np.arange(len(pts), dtype=np.int64) if keys is None else np.asarray(keys)
-        self.points = wp.array(pts, dtype=wp.vec3, device=d)
-        self.count = len(self.points)
-        hood = find_neighbourhoods(model.grid, model.rest, self.points, NODE_POINTS,
+        at = wp.array(pts, dtype=wp.vec3, device=d)
+        hood = find_neighbourhoods(model.grid, model.rest, at, NODE_POINTS,
                                    SUPPORT_MAX_SPACINGS * model.spacing / SUPPORT_SCALE,
                                    SUPPORT_SCALE, False, d)
-        self.offsets, self.phyxels = hood.offsets, hood.indices
-        self.alone = int((hood.counts == 0).sum())
-        #: kernel weights before any cut hid a pair
-        self.raw = wp.zeros(len(self.phyxels), dtype=float, device=d)
-        if self.count:
-            wp.launch(compute_node_weights, dim=self.count,
-                      inputs=[self.points, model.rest, hood.radii, self.offsets, self.phyxels],
-                      outputs=[self.raw], device=d)
-        self.weights = wp.clone(self.raw)
-        self._blind = wp.zeros(self.count, dtype=wp.int32, device=d)
-        self.blind = 0
+        raw = wp.zeros(len(hood.indices), dtype=float, device=d)
+        if len(pts):
+            wp.launch(compute_node_weights, dim=len(pts),
+                      inputs=[at, model.rest, hood.radii, hood.offsets, hood.indices],
+                      outputs=[raw], device=d)
+        self._set_rows(model, np.arange(len(pts), dtype=np.int64) if keys is None
+                       else np.asarray(keys), at, hood.offsets, hood.indices, raw,
+                       wp.clone(raw), wp.zeros(len(pts), dtype=wp.int32, device=d))
         if cuts is not None:
             self._hide(cuts)
-        self._buffers()
+
+    def _set_rows(self, model: Model, keys: np.ndarray, points: wp.array, offsets: wp.array,
+                  phyxels: wp.array, raw: wp.array, weights: wp.array,
+                  blind: wp.array) -> None:
+        """This coupling from its rows (device arrays): ``raw`` the kernel weights before
+        any cut hid a pair, ``blind`` (P,) 1 for a point that sees no phyxel past the cuts
+        and keeps them all."""
+        self.model, self.keys, self.points, self.count = model, keys, points, len(points)
+        self.offsets, self.phyxels, self.raw, self.weights = offsets, phyxels, raw, weights
+        self._blind = blind
+        self.alone = int((np.diff(offsets.numpy()) == 0).sum())
+        self.blind = int(blind.numpy().sum())
+        d = model.device
+        self.u = wp.zeros(self.count, dtype=wp.vec3, device=d)
+        self.grad = wp.zeros(self.count, dtype=wp.mat33, device=d)
+        self._phyxel_grad = wp.zeros(model.count, dtype=wp.mat33, device=d)
 
     def _hide(self, cuts: wp.Mesh) -> None:
         """Hides the pairs that ``cuts`` come between (``hide_node_phyxels``)."""
@@ -68,12 +77,6 @@ class NodeCoupling:
                               self.raw],
                       outputs=[self.weights, self._blind], device=m.device)
             self.blind = int(self._blind.numpy().sum())
-
-    def _buffers(self) -> None:
-        d = self.model.device
-        self.u = wp.zeros(self.count, dtype=wp.vec3, device=d)
-        self.grad = wp.zeros(self.count, dtype=wp.mat33, device=d)
-        self._phyxel_grad = wp.zeros(self.model.count, dtype=wp.mat33, device=d)
 
     def update(self, keys: np.ndarray, points: np.ndarray, cuts: wp.Mesh,
                new_cuts: wp.Mesh) -> "NodeCoupling":
@@ -92,30 +95,29 @@ class NodeCoupling:
         pts = np.asarray(points, np.float64).reshape(-1, 3)
         fresh = NodeCoupling(self.model, pts[~kept], cuts, keys[~kept])
         # one pool of rows: this coupling's, then the fresh ones; each point takes its own
-        offsets = [self.offsets.numpy(), fresh.offsets.numpy() + self.offsets.numpy()[-1]]
-        start = np.concatenate([offsets[0][:-1], offsets[1][:-1]])
-        count = np.concatenate([np.diff(offsets[0]), np.diff(offsets[1])])
+        old = self.offsets.numpy()
+        both = np.concatenate([old[:-1], fresh.offsets.numpy() + old[-1]])
+        start, count = both[:-1], np.diff(both)
         row = np.where(kept, pos, len(self.keys) + np.cumsum(~kept) - 1)
         lengths = count[row]
         out = np.zeros(len(keys) + 1, np.int64)
         np.cumsum(lengths, out=out[1:])
         take = np.repeat(start[row] - out[:-1], lengths) + np.arange(out[-1])
-        pool = {name: np.concatenate([getattr(self, name).numpy(), getattr(fresh, name).numpy()])
-                for name in ("phyxels", "raw", "weights")}
-        blind = np.concatenate([self._blind.numpy(), fresh._blind.numpy()])[row]
 
         d = self.model.device
-        merged = object.__new__(NodeCoupling)
-        merged.model, merged.keys, merged.count = self.model, keys, len(keys)
-        merged.points = wp.array(pts, dtype=wp.vec3, device=d)
-        merged.offsets = wp.array(out.astype(np.int32), dtype=wp.int32, device=d)
-        merged.phyxels = wp.array(pool["phyxels"][take], dtype=wp.int32, device=d)
-        merged.raw = wp.array(pool["raw"][take], dtype=float, device=d)
-        merged.weights = wp.array(pool["weights"][take], dtype=float, device=d)
-        merged._blind = wp.array(blind.astype(np.int32), dtype=wp.int32, device=d)
-        merged.alone = int((lengths == 0).sum())
+
+        def pooled(name: str, dtype) -> wp.array:
+            values = np.concatenate([getattr(self, name).numpy(), getattr(fresh, name).numpy()])
+            return wp.array(values[take], dtype=dtype, device=d)
+
+        blind = np.concatenate([self._blind.numpy(), fresh._blind.numpy()])[row]
+        merged = NodeCoupling.__new__(NodeCoupling)
+        merged._set_rows(self.model, keys, wp.array(pts, dtype=wp.vec3, device=d),
+                         wp.array(out.astype(np.int32), dtype=wp.int32, device=d),
+                         pooled("phyxels", wp.int32), pooled("raw", float),
+                         pooled("weights", float),
+                         wp.array(blind.astype(np.int32), dtype=wp.int32, device=d))
         merged._hide(new_cuts)
-        merged._buffers()
         return merged
 
     def displacements(self, solver: Solver, state: State) -> tuple[wp.array, wp.array]:

@@ -118,7 +118,9 @@ class ImplicitSolver(Solver):
         self._dt = 0.0  # the step the CG iterations stand for
         #: P-wave modulus [Pa], for the preconditioner's estimate of K's diagonal
         self._modulus = model.lam_stvk + model.kv + 2.0 * model.mu
-        self._mass = float(model.mass.numpy().astype(np.float64).sum())
+        #: sum m |g|^2 [kg m^2/s^4]: the gravity step's r.z is this times dt^2
+        g = np.array(self.gravity, np.float64)
+        self._gravity_scale = float(model.mass.numpy().astype(np.float64).sum() * (g @ g))
 
     @property
     def stable_dt(self) -> float:
@@ -139,10 +141,7 @@ class ImplicitSolver(Solver):
         d = m.device
         self._dt = float(dt)
         self._elastic_forces(state_in, state_out, dt)
-        wp.launch(compute_phyxel_tangents, dim=m.count,
-                  inputs=[m.rest, state_in.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
-                          m.d, state_out.plastic, m.lam_stvk, m.mu],
-                  outputs=[self._deformation, self._stress, self._cofactor], device=d)
+        self._tangents(state_in.x, state_out.plastic)
         self._stiffness(state_in.v)
         wp.launch(compute_implicit_rhs, dim=m.count,
                   inputs=[state_in.v, m.mass, m.fixed, self.own_force, self.pair_force,
@@ -172,10 +171,7 @@ class ImplicitSolver(Solver):
         stiffness the step uses (rows of fixed phyxels: p itself; for tests and benches,
         copies both ways)."""
         m = self.model
-        wp.launch(compute_phyxel_tangents, dim=m.count,
-                  inputs=[m.rest, state.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
-                          m.d, state.plastic, m.lam_stvk, m.mu],
-                  outputs=[self._deformation, self._stress, self._cofactor], device=m.device)
+        self._tangents(state.x, state.plastic)
         p = wp.array(np.asarray(p, np.float32), dtype=wp.vec3, device=m.device)
         self._stiffness(p)
         out = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
@@ -184,6 +180,14 @@ class ImplicitSolver(Solver):
                           m.rev_degree, m.edge_stride, m.rev_edge, 0.0, 1.0],
                   outputs=[out], device=m.device)
         return out.numpy().astype(np.float64)
+
+    def _tangents(self, x: wp.array, plastic: wp.array) -> None:
+        """The frozen F, S+ and cof F of positions ``x`` (``compute_phyxel_tangents``)."""
+        m = self.model
+        wp.launch(compute_phyxel_tangents, dim=m.count,
+                  inputs=[m.rest, x, m.edge_base, m.degree, m.edge_stride, m.neighbours, m.d,
+                          plastic, m.lam_stvk, m.mu],
+                  outputs=[self._deformation, self._stress, self._cofactor], device=m.device)
 
     def _stiffness(self, p: wp.array) -> None:
         """-K p in the force layout (own, pair) into ``_own_dk``/``_pair_dk``."""
@@ -205,10 +209,9 @@ class ImplicitSolver(Solver):
                   outputs=[self._r, self._reaction, self._z, self._p], device=d)
         self._scalars.zero_()
         self._dot(self._r, self._z, CG_RZ)
-        g = float(np.linalg.norm(np.array(self.gravity)))
         wp.launch(limit_conjugate_gradients, dim=1,
                   inputs=[self._scalars, self.tolerance ** 2,
-                          self.floor ** 2 * self._mass * (self._dt * g) ** 2],
+                          self.floor ** 2 * self._gravity_scale * self._dt ** 2],
                   outputs=[self._count, self._going], device=d)
         device = wp.get_device(d)
         if device.is_capturing:

@@ -404,6 +404,24 @@ def compute_speed_clamp(v: wp.vec3, speed_limit: float, counters: wp.array(dtype
 
 
 @wp.func
+def compute_capsule_normal(p: wp.vec3, tool: wp.array(dtype=wp.vec3), alpha: float):
+    """For a point ``p`` [m] and the tool capsule's axis blended at ``alpha`` (see
+    ``integrate_phyxels``): the closest point on the axis [m], the distance to it [m] and
+    the outward unit normal (sideways off the axis for a point on it)."""
+    a = wp.lerp(tool[0], tool[2], alpha)
+    b = wp.lerp(tool[1], tool[3], alpha)
+    c = compute_closest_on_segment(p, a, b)
+    gap = p - c
+    dist = wp.length(gap)
+    n = wp.vec3(0.0)
+    if dist > 1.0e-9:
+        n = gap / dist
+    else:  # on the axis: leave sideways
+        n = wp.normalize(wp.cross(b - a, wp.vec3(0.577, 0.578, 0.577)))
+    return c, dist, n
+
+
+@wp.func
 def compute_tool_contact(p: wp.vec3, v: wp.vec3, m: float, dt: float,
                          tool: wp.array(dtype=wp.vec3), tool_radius: float, alpha: float,
                          wrench: wp.array(dtype=wp.vec3), counters: wp.array(dtype=wp.int32)):
@@ -412,17 +430,8 @@ def compute_tool_contact(p: wp.vec3, v: wp.vec3, m: float, dt: float,
     surface with a velocity that matches; the impulse, with the sign of the tissue's push on
     the tool, is summed into ``wrench`` and ``counters[2]`` counts the contact. Returns the
     new (p, v)."""
-    a = wp.lerp(tool[0], tool[2], alpha)
-    b = wp.lerp(tool[1], tool[3], alpha)
-    c = compute_closest_on_segment(p, a, b)
-    gap = p - c
-    dist = wp.length(gap)
+    c, dist, n = compute_capsule_normal(p, tool, alpha)
     if dist < tool_radius:
-        n = wp.vec3(0.0)
-        if dist > 1.0e-9:
-            n = gap / dist
-        else:  # on the axis: leave sideways
-            n = wp.normalize(wp.cross(b - a, wp.vec3(0.577, 0.578, 0.577)))
         surface = c + tool_radius * n
         push = surface - p
         impulse = -(m / dt) * push
@@ -875,21 +884,11 @@ def predict_tool_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
     tool_radius = tool[6][0]
     if tool_radius <= 0.0 or fixed[j] != 0:
         return
-    p = x[j] + dt * v[j]
-    a = wp.lerp(tool[0], tool[2], alpha)
-    b = wp.lerp(tool[1], tool[3], alpha)
-    c = compute_closest_on_segment(p, a, b)
-    gap = p - c
-    dist = wp.length(gap)
+    c, dist, n = compute_capsule_normal(x[j] + dt * v[j], tool, alpha)
     reach = tool_radius
     if pressing[j] != 0:
         reach += margin
     if dist < reach:
-        n = wp.vec3(0.0)
-        if dist > 1.0e-9:
-            n = gap / dist
-        else:  # on the axis: leave sideways
-            n = wp.normalize(wp.cross(b - a, wp.vec3(0.577, 0.578, 0.577)))
         normal[j] = n
         dv[j] = ((tool_radius - dist) / dt) * n
 
