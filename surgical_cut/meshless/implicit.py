@@ -44,10 +44,13 @@ __all__ = ["ImplicitSolver", "IMPLICIT_STEP", "CG_TOLERANCE", "CG_FLOOR", "CG_IT
 IMPLICIT_STEP = 1.0 / 60.0
 #: CG stops when the residual's energy norm is this fraction of the right-hand side's,
 CG_TOLERANCE = 1e-3
-#: or this fraction of the gravity step's (M g dt, in the same norm), whichever is larger:
-#: near rest a looser floor lets errors pile up into a slow sway of the body (seen at
-#: 1e-2: 0.2 mm on the default scene's 2.2 mm sag; at 1e-4, 1 um)...
-CG_FLOOR = 1e-4
+#: or this fraction of the gravity step's (M g dt, in the same norm), whichever is larger
+#: (the floor is what stops every solve of the default scene, cutting or not): near rest a
+#: looser floor lets errors pile up into a slow sway of the body. Over 300 frames of the
+#: default block at rest its lowest point swayed 36 um at 1e-3, 3.5 um at 3e-4, 7 um at
+#: 1e-4 and 0.5 um at 1e-5 (of a 180 um sag); while the blade cuts, 3e-4 takes a median of
+#: 18 iterations a frame where 1e-4 takes 30...
+CG_FLOOR = 3e-4
 #: ...or after this many iterations: a guard that a frame should not reach. Jacobi-
 #: preconditioned CG resolves the stiff, fast modes first and the slow ones last, so a
 #: solve cut short holds the body's slow bending back and it sways instead of settling

@@ -13,7 +13,7 @@ from .kernels import (MAX_SUPPORT_POINTS, compute_mls_matrices, compute_support_
                       count_neighbours, fill_neighbours)
 from .sampling import PhyxelSamples
 
-__all__ = ["Model", "State", "Neighbourhoods", "find_neighbourhoods"]
+__all__ = ["Model", "State", "Neighbourhoods", "find_neighbourhoods", "hash_grid"]
 
 #: A phyxel's support radius is SUPPORT_SCALE times the distance holding its SUPPORT_POINTS
 #: nearest phyxels: about 2.1 spacings inside a lattice and on its faces (32 neighbours
@@ -37,6 +37,14 @@ STIFFNESS_PERCENTILE = 90.0
 #: many (or its uncut neighbour count, if smaller; a lattice corner has about 10, a face
 #: phyxel 16); below, its elastic volume shrinks in proportion (``compute_mls_matrices``).
 FULL_NEIGHBOURS = 6.0
+
+
+def hash_grid(count: int, device: str) -> wp.HashGrid:
+    """A hash grid for ``count`` points: about one cell per point, a power of two a side
+    (8 to 128). A build clears every cell, so a grid far larger than its points costs more
+    to build than to query (128^3 cells: 0.8 ms a build for 750 points on a CPU, 16^3: 0.1)."""
+    side = int(np.clip(2 ** np.ceil(np.log2(max(count, 1) ** (1 / 3))), 8, 128))
+    return wp.HashGrid(side, side, side, device=device)
 
 
 @dataclass
@@ -164,7 +172,7 @@ class Model:
                                 if plastic else (0.0, 0.0, 0.0))
 
         r_max = SUPPORT_MAX_SPACINGS * self.spacing / SUPPORT_SCALE
-        self.grid = wp.HashGrid(128, 128, 128, device=device)
+        self.grid = hash_grid(len(self.rest), device)
         self.grid.build(self.rest, radius=2.0 * self.spacing)
         hood = find_neighbourhoods(self.grid, self.rest, self.rest, SUPPORT_POINTS, r_max,
                                    SUPPORT_SCALE, True, device)

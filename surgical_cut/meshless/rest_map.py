@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .model import Model, State
+from .model import Model, State, hash_grid
 
 __all__ = ["RestMap", "REACH_SPACINGS"]
 
@@ -88,7 +88,7 @@ class RestMap:
 
     def __init__(self, model: Model):
         self.model = model
-        self._grid = wp.HashGrid(128, 128, 128, device=model.device)
+        self._grid = hash_grid(model.count, model.device)
         self._points = wp.zeros(0, dtype=wp.vec3, device=model.device)
         self._out = wp.zeros(0, dtype=wp.vec3, device=model.device)
 

@@ -158,15 +158,28 @@ def hide_node_phyxels(mesh: wp.uint64, points: wp.array(dtype=wp.vec3),
     n = wp.tid()
     if blind[n] != 0:
         return
+    # a triangle between the point and a phyxel overlaps the box of the point's row: most
+    # points are far from a cut, and one box query spares their rays
+    lower = points[n]
+    upper = points[n]
+    for k in range(offsets[n], offsets[n + 1]):
+        lower = wp.min(lower, rest[phyxels[k]])
+        upper = wp.max(upper, rest[phyxels[k]])
+    near = box_touches_mesh(mesh, lower, upper)
     seen = int(0)
     for k in range(offsets[n], offsets[n + 1]):
-        if weights[k] > 0.0 and not ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
-            seen += 1
+        if weights[k] > 0.0:
+            if not near:
+                seen += 1
+            elif not ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
+                seen += 1
     if seen == 0:
         if offsets[n + 1] > offsets[n]:
             blind[n] = 1
             for k in range(offsets[n], offsets[n + 1]):
                 weights[k] = raw[k]
+        return
+    if not near:
         return
     for k in range(offsets[n], offsets[n + 1]):
         if weights[k] > 0.0 and ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
