@@ -35,4 +35,4 @@ occlusion:
   samples_per_side: 16       # occlusion disk sampled s x s (paper: 16 x 16)
 
 solver:
-  integrator: explicit       # explicit (substeps) | implicit (backward Euler, a step a frame)
+  integrator: implicit       # implicit (backward Euler, a step a frame) | explicit (substeps)

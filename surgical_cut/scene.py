@@ -168,8 +168,8 @@ class Scene:
     gravity: tuple[float, float, float]
     tool: Tool
     occlusion_samples_per_side: int
-    #: "explicit" (symplectic substeps) or "implicit" (backward Euler, a step a frame)
-    integrator: str = "explicit"
+    #: "implicit" (backward Euler, a step a frame) or "explicit" (symplectic substeps)
+    integrator: str = "implicit"
     source: str = field(default="<dict>", compare=False)  # where it was read from
 
     @property
@@ -391,7 +391,7 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
                          "expected an integer in [1, 32] (a mask row is one 32-bit word)")
 
     solver = _mapping(top.get("solver", {}), "solver", {"integrator": False})
-    integrator = _choice(solver.get("integrator", "explicit"), "solver.integrator",
+    integrator = _choice(solver.get("integrator", "implicit"), "solver.integrator",
                          ("explicit", "implicit"))
 
     return Scene(shape, center, material, resolution, fixed_region, gravity, tool, samples,

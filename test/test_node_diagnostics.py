@@ -50,7 +50,7 @@ def test_status_counts_poses_and_reports_stages(node):
     assert values["poses_rejected_non_finite"] == "1"
     assert values["poses_rejected_non_unit_quaternion"] == "1"
     assert values["triangles"] == "17600"
-    assert values["integrator"] == "explicit"  # the default scene's solver
+    assert values["integrator"] == "implicit"  # the default scene's solver
     assert {"frame_ms_median", "poses_ms_p95", "encode_ms_max", "publish_ms_median"} <= set(values)
     assert values["cut_edges"] == "0" and values["nonmanifold_centres"] == "0"
 

@@ -170,12 +170,12 @@ def test_missing_mesh_file_is_refused(scene_dict):
 
 
 def test_solver_integrator_is_read_and_checked(scene_dict):
-    assert load_scene(scene_dict).integrator == "explicit"
+    assert load_scene(scene_dict).integrator == "implicit"
     d = copy.deepcopy(scene_dict)
     del d["solver"]
-    assert load_scene(d).integrator == "explicit"  # scenes from before the key
-    d["solver"] = {"integrator": "implicit"}
-    assert load_scene(d).integrator == "implicit"
+    assert load_scene(d).integrator == "implicit"  # the default
+    d["solver"] = {"integrator": "explicit"}
+    assert load_scene(d).integrator == "explicit"
     d["solver"] = {"integrator": "verlet"}
     with pytest.raises(SceneError, match="explicit, implicit") as err:
         load_scene(d)
