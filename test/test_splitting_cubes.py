@@ -275,6 +275,18 @@ def test_incremental_update_equals_a_full_extraction():
     full = assemble(extract_surface(body.grid, device="cpu"))
     # the same vertices; their last bits depend on which cell computed them
     np.testing.assert_allclose(ours.vertices, full.vertices, rtol=0, atol=1e-12)
-    as_set = lambda s: {tuple(sorted(tri)) for tri in s.triangles.tolist()}  # noqa: E731
-    assert as_set(ours) == as_set(full)
-    np.testing.assert_array_equal(ours.nodes, full.nodes)
+    # the same triangles in the same order (a cell's triangles one run, cells sorted), and
+    # the same counts of uses, kept up to date instead of recounted
+    for name in ("triangles", "tri_cell", "cut_faces", "keys", "nodes", "pinched",
+                 "vertex_uses", "node_uses"):
+        np.testing.assert_array_equal(getattr(ours, name), getattr(full, name), err_msg=name)
+
+    def dependences(s):  # per vertex, its (node, weight) pairs in node order (the corner
+        order = np.argsort(s.dependence, axis=1)  # slots follow the cell that computed it)
+        return (np.take_along_axis(s.dependence, order, 1),
+                np.take_along_axis(s.weights, order, 1))
+
+    (our_nodes, our_weights), (full_nodes, full_weights) = dependences(ours), dependences(full)
+    np.testing.assert_array_equal(our_nodes, full_nodes)
+    np.testing.assert_allclose(our_weights, full_weights, rtol=0, atol=1e-6)
+    assert (ours.cells, ours.nonmanifold_centres) == (full.cells, full.nonmanifold_centres)
