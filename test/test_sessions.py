@@ -50,12 +50,15 @@ class Checker:
             assert p.poll() is None, f"{p.args[2]} exited: {p.stderr.read()[-3000:]}"
         assert ok, f"timed out waiting for {what}; last status {self.status}"
 
-    def wait_node_done(self, proc, timeout_s=120.0):
-        """Until the node has simulated every pose it took (stream stale, no frame waits)."""
+    def wait_node_done(self, proc, sent=None, timeout_s=120.0):
+        """Until the node has simulated every pose it took (stream stale, no frame waits),
+        and took or counted lost all ``sent`` poses when given (see ``_settled``)."""
         self.spin_until(self.node, lambda: False, 0.3)  # statuses queued from before
         self.status = {}
         self.wait(lambda: self.status.get("stream") == "stale"
-                  and self.status.get("frames_queued") == "0", timeout_s, "the node", [proc])
+                  and self.status.get("frames_queued") == "0"
+                  and (sent is None or _settled(self.status, sent)), timeout_s, "the node",
+                  [proc])
 
 
 def _settled(status: dict, sent: int) -> bool:
@@ -128,7 +131,7 @@ def test_recorded_session_matches_the_simulation_and_replays_bit_for_bit(
             "lead_in": 0.5, "subscribers": 2}, env=ros_env)  # the node and the recorder
         assert tool.wait(60) == 0, tool.stderr.read()
         published = 500 + 1000 + 1  # lead-in, 1 s of motion, the end pose at 1 kHz
-        checker.wait_node_done(node)
+        checker.wait_node_done(node, published)
         assert checker.status["poses_accepted"] == str(published)
         assert checker.status["poses_lost"] == "0"
         # the type hashes the middleware uses (the fake tool is gone: the node's subscription)
