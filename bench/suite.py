@@ -39,7 +39,10 @@ SWEEP = {"cpu": [(0.008, 0.004), (0.006, 0.003), (0.004, 0.002), (0.004, 0.004),
 SCALING = {"cpu": [1_000, 3_000, 10_000],
            "cuda": [1_000, 10_000, 100_000, 300_000, 1_000_000]}
 DEFAULT = (0.004, 0.002)
-CUTTING_FRAMES = 12  # timed frames with the blade in the tissue, per configuration
+#: timed frames with the blade in the tissue, per configuration: the incision's first 60 of
+#: about 125 in the default block (its first dozen are the blade pressing in and piercing,
+#: dearer than the steady cut, and were all an earlier count measured)
+CUTTING_FRAMES = 60
 IDLE_FRAMES = 8      # timed frames right after, no poses (the body awake, settling)
 BLOCK_HEIGHT = 0.02  # [m] the default block; the cantilever is compared at the same
 #                      number of phyxels across its height
