@@ -1,5 +1,7 @@
 """The Python API of Simulation: pose queue, frame stats, surface, reset, errors."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -225,9 +227,18 @@ def test_a_body_at_rest_sleeps_and_a_moving_tool_wakes_it():
     assert sim.step(1 / 60).solver.substeps > 0
 
 
-def test_circle_cuts_out_a_cylinder_that_falls_free(sim):
+@pytest.fixture(scope="module", params=["implicit", "explicit"])
+def either_sim(request, sim):
+    """The default scene's simulation under each integrator (the default's is ``sim``)."""
+    if request.param == sim.scene.integrator:
+        return sim
+    return Simulation(dataclasses.replace(sim.scene, integrator=request.param), device="cpu")
+
+
+def test_circle_cuts_out_a_cylinder_that_falls_free(either_sim):
     from surgical_cut.trajectories import make_trajectory
 
+    sim = either_sim
     sim.reset()
     blade = np.linalg.norm(np.subtract(sim.scene.tool.blade_end, sim.scene.tool.blade_start))
     traj = make_trajectory("circle", sim.scene.bounds, blade_length=blade)  # 20 mm/s
