@@ -49,7 +49,7 @@ CG_TOLERANCE = 1e-3
 #: looser floor lets errors pile up into a slow sway of the body. Over 300 frames of the
 #: default block at rest its lowest point swayed 36 um at 1e-3, 3.5 um at 3e-4, 7 um at
 #: 1e-4 and 0.5 um at 1e-5 (of a 180 um sag); while the blade cuts, 3e-4 takes a median of
-#: 18 iterations a frame where 1e-4 takes 30...
+#: 16-18 iterations a frame where 1e-4 takes 30...
 CG_FLOOR = 3e-4
 #: ...or after this many iterations: a guard that a frame should not reach. Jacobi-
 #: preconditioned CG resolves the stiff, fast modes first and the slow ones last, so a
