@@ -134,6 +134,7 @@ def test_recorded_session_matches_the_simulation_and_replays_bit_for_bit(
         checker.wait_node_done(node, published)
         assert checker.status["poses_accepted"] == str(published)
         assert checker.status["poses_lost"] == "0"
+        assert checker.status["wrenches_published"] == str(published)  # one answers each
         # the type hashes the middleware uses (the fake tool is gone: the node's subscription)
         g = checker.node
         hashes = {t: str((g.get_publishers_info_by_topic(t) or
@@ -159,9 +160,10 @@ def test_recorded_session_matches_the_simulation_and_replays_bit_for_bit(
             assert message.log_time >= last_time.get(channel.topic, 0)
             last_time[channel.topic] = message.log_time
     assert counts["/tool/measured_cp"] == published  # reliable, as the fake tool offers it
-    # one wrench answers each pose, best effort (a few may drop on the way to the recorder);
-    # the surface's publisher keeps the latest only, so the recorder may miss some between
-    assert 0.99 * published <= counts["/tool/servo_cf"] <= published
+    # the wrenches go best effort: on a busy machine the recorder drops some (down to 95 % of
+    # them with four busy processes on two cores); the surface's publisher keeps the latest
+    # only, so the recorder may miss some between
+    assert 0.8 * published <= counts["/tool/servo_cf"] <= published
     assert counts["/tissue/mesh"] >= 2 and counts["/tissue/surface"] >= 2
 
     # rosbags: types, QoS, hashes, and every message deserialises as its type

@@ -6,9 +6,15 @@ Parameters (all ``--ros-args -p name:=value``): ``trajectory`` (incision, circle
 path), ``frame_id`` ('tissue'), ``topic`` ('tool/measured_cp'), ``wait_for_subscriber`` [s]
 (10: the trajectory starts once ``subscribers`` (1) subscribers are matched, such as the node
 and a recorder; 0 starts at once, like a real device), ``lead_in`` [s] (1.0: the start pose is held that long first, while the
-subscriber's side of DDS discovery completes, so a scripted test loses no moving poses).
-It exits 0 once the trajectory is done; poses are published on a wall-clock schedule, catching up after a stall instead
-of drifting.
+subscriber's side of DDS discovery completes, so a scripted test loses no moving poses),
+``ack_topic`` ('tool/servo_cf') and ``linger`` [s] (2.0): after the last pose it stays up
+until the node has answered that pose on ``ack_topic`` (the node's wrench carries the pose's
+stamp), at most ``linger``, so that a best-effort subscriber still takes the last poses
+from this process (one that exits at once loses them under load); with nothing publishing
+on ``ack_topic`` it stays ``NO_ANSWER_SETTLE_S``. Reliable subscribers' acknowledgements
+are waited for too.
+It exits 0 once the trajectory is done; poses are published on a wall-clock schedule,
+catching up after a stall instead of drifting.
 """
 
 from __future__ import annotations
@@ -25,8 +31,12 @@ from rclpy.node import Node
 from surgical_cut import default_scene_path, load_scene
 from surgical_cut.trajectories import TRAJECTORIES, make_trajectory
 
+from .answers import Answers
 from .console import run_node
 from .qos import FAKE_TOOL_QOS
+
+#: How long the tool stays up after its last pose when nothing answers poses [s].
+NO_ANSWER_SETTLE_S = 0.5
 
 
 class FakeToolNode(Node):
@@ -37,7 +47,8 @@ class FakeToolNode(Node):
         defaults = {"trajectory": "incision", "rate": 1000.0, "speed": 0.02, "depth": 0.010,
                     "seed": 0, "duration": 0.0, "scene": str(default_scene_path()),
                     "frame_id": "tissue", "topic": "tool/measured_cp",
-                    "wait_for_subscriber": 10.0, "lead_in": 1.0, "subscribers": 1}
+                    "wait_for_subscriber": 10.0, "lead_in": 1.0, "subscribers": 1,
+                    "ack_topic": "tool/servo_cf", "linger": 2.0}
         for name, default in defaults.items():
             number = isinstance(default, float)
             self.declare_parameter(name, default, ParameterDescriptor(
@@ -45,7 +56,8 @@ class FakeToolNode(Node):
                 type=ParameterType.PARAMETER_NOT_SET if number else ParameterType.PARAMETER_STRING
                 if isinstance(default, str) else ParameterType.PARAMETER_INTEGER))
         p = {name: self.get_parameter(name).value for name in defaults}
-        for name in ("rate", "speed", "depth", "duration", "wait_for_subscriber", "lead_in"):
+        for name in ("rate", "speed", "depth", "duration", "wait_for_subscriber", "lead_in",
+                     "linger"):
             v = p[name]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0 or \
                     (v == 0 and name in ("rate", "speed", "depth")):
@@ -64,8 +76,11 @@ class FakeToolNode(Node):
         self.wait_for_subscriber = float(p["wait_for_subscriber"])
         self.subscribers = int(p["subscribers"])
         self.lead_in = float(p["lead_in"])
+        self.linger = float(p["linger"])
         self.publisher = self.create_publisher(PoseStamped, p["topic"], FAKE_TOOL_QOS)
+        self.answers = Answers(self, p["ack_topic"])
         self.published = 0
+        self.last_stamp_ns = -1
 
     def run(self, stopped=lambda: False) -> int:
         """Publishes until the duration is over (or ``stopped()``); returns the number
@@ -88,14 +103,28 @@ class FakeToolNode(Node):
             k = np.arange(self.published, due)
             positions, quats = self.trajectory.pose(np.maximum(k - n_lead, 0) * period)
             for pos, quat in zip(positions.tolist(), quats.tolist()):
-                msg.header.stamp = self.get_clock().now().to_msg()
+                now = self.get_clock().now()
+                msg.header.stamp = now.to_msg()
+                self.last_stamp_ns = now.nanoseconds
                 o, q = msg.pose.position, msg.pose.orientation
                 o.x, o.y, o.z = pos
                 q.x, q.y, q.z, q.w = quat
                 self.publisher.publish(msg)
             self.published = due
             time.sleep(max(0.0, start + due * period - time.monotonic()))
+        if self.published and not stopped():
+            self._linger(stopped)
         return self.published
+
+    def _linger(self, stopped) -> None:
+        """Stays up until the subscribers have the last pose (see the module's ``linger``)."""
+        if self.answers.answerers() == 0:
+            time.sleep(NO_ANSWER_SETTLE_S)
+        elif not self.answers.wait_for(self.last_stamp_ns, self.linger, stopped):
+            self.get_logger().warning(
+                f"no answer to the last pose on {self.answers.topic} within {self.linger:g} s "
+                "(rejected by the node, or lost)")
+        self.publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=self.linger))
 
 
 def main(args=None) -> int:

@@ -5,7 +5,9 @@ pose topic; default the first PoseStamped or TransformStamped topic in it),
 ``output_topic`` (default the recorded name), ``factor`` (1.0: the original timing; 2.0
 twice as fast), ``fast`` (false; true: as fast as the node takes them, in batches of
 ``batch`` poses, each sent once the node has answered the last one on ``ack_topic``),
-``ack_topic`` (``tool/servo_cf``), ``wait_for_subscriber`` [s] (10).
+``ack_topic`` (``tool/servo_cf``), ``wait_for_subscriber`` [s] (10). Either way it exits
+only once the node has answered the last pose on ``ack_topic`` (or ``ACK_TIMEOUT_S`` has
+passed), so that a best-effort node still takes the last poses from this process.
 
 The stored CDR bytes are published as they are, so the node meets the same input, bad
 poses included. Exits 0 once every pose is out, 2 for unusable parameters or bag.
@@ -17,15 +19,15 @@ import sys
 import time
 
 import rclpy
-from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
 from msg_adapters import POSE_DECODERS
 
+from .answers import Answers
 from .bag import message_class, read_messages
 from .console import run_node
-from .qos import REPLAY_QOS, WRENCH_QOS
+from .qos import REPLAY_QOS
 
 POSE_TYPES = {f"geometry_msgs/msg/{name}": name for name in POSE_DECODERS}
 #: Wait after the subscriber matched before the first pose, so that its side of discovery
@@ -72,15 +74,8 @@ class ReplayNode(Node):
         self._decode = POSE_DECODERS[POSE_TYPES[msgtype]]
         self.publisher = self.create_publisher(message_class(msgtype),
                                                p["output_topic"] or topic, REPLAY_QOS)
-        self._answered_ns = -1
-        self.ack_topic = self.resolve_topic_name(p["ack_topic"])
-        if self.fast:
-            self.create_subscription(WrenchStamped, self.ack_topic, self._on_ack, WRENCH_QOS)
+        self.answers = Answers(self, p["ack_topic"])
         self.published = 0
-
-    def _on_ack(self, msg: WrenchStamped) -> None:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        self._answered_ns = max(self._answered_ns, stamp)
 
     def _stamp_ns(self, data: bytes) -> int | None:
         try:
@@ -95,7 +90,7 @@ class ReplayNode(Node):
             + ("as fast as the node takes them" if self.fast else f"at {self.factor:g}x"))
         deadline = time.monotonic() + self.wait_for_subscriber
         while (self.publisher.get_subscription_count() == 0
-               or self.fast and self.count_publishers(self.ack_topic) == 0) \
+               or self.fast and self.answers.answerers() == 0) \
                 and time.monotonic() < deadline and not stopped():
             time.sleep(0.01)
         time.sleep(MATCH_SETTLE_S)
@@ -103,6 +98,9 @@ class ReplayNode(Node):
             self._run_fast(stopped)
         else:
             self._run_timed(stopped)
+            # a best-effort node acknowledges nothing: stay up until it has the last pose
+            if self.answers.answerers():
+                self._wait_for_answer(self.messages, stopped)
         self.publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
         return self.published
 
@@ -123,14 +121,17 @@ class ReplayNode(Node):
             for _, data in batch:
                 self.publisher.publish(data)
             self.published += len(batch)
-            last = next((s for s in map(self._stamp_ns, reversed([d for _, d in batch]))
-                         if s is not None), None)
-            deadline = time.monotonic() + ACK_TIMEOUT_S
-            while last is not None and self._answered_ns < last and \
-                    time.monotonic() < deadline and not stopped():
-                rclpy.spin_once(self, timeout_sec=0.01)
+            self._wait_for_answer(batch, stopped)
             if stopped():
                 return
+
+    def _wait_for_answer(self, messages, stopped) -> None:
+        """Until the node answered the last decodable pose of ``messages``, at most
+        ``ACK_TIMEOUT_S``."""
+        last = next((s for s in map(self._stamp_ns, reversed([d for _, d in messages]))
+                     if s is not None), None)
+        if last is not None:
+            self.answers.wait_for(last, ACK_TIMEOUT_S, stopped)
 
 
 def main(args=None) -> int:
