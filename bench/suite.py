@@ -238,8 +238,13 @@ def measure(device: str, out: Path, parts=PARTS, integrator: str = "explicit") -
                         + ("scaling" in parts) * len(counts) + ("paper" in parts)
                         + ("publish" in parts))
     result = json.loads(out.read_text()) if out.is_file() else {}
+    # the parts kept from an earlier run keep the commit they measured
+    at = result.get("part_commits") or {part: result["commit"] for part in PARTS
+                                        if part in result and "commit" in result}
+    commit = _commit()
+    at.update({part: commit for part in parts})
     result.update({"machine": describe(), "device": device, "kind": kind,
-                   "integrator": integrator, "commit": _commit(),
+                   "integrator": integrator, "commit": commit, "part_commits": at,
                    "bandwidth": copy_bandwidth(device)})
 
     def save() -> None:  # after each measurement: a run cut short keeps what it measured

@@ -328,6 +328,14 @@ def _goals(runs: dict) -> list[str]:
     return lines + [""]
 
 
+def _commits(run: dict) -> str:
+    """The code a run measured: one commit, or each part's where they differ."""
+    at = {part: c for part, c in run.get("part_commits", {}).items() if part in run}
+    if len(set(at.values())) > 1:
+        return "code at commits " + ", ".join(f"{c} ({part})" for part, c in at.items())
+    return f"code at commit {run.get('commit', 'unknown')}"
+
+
 def write_report(docs: Path) -> None:
     """Writes docs/benchmarks.md and the charts from the JSON results present."""
     runs = _load(docs)
@@ -339,8 +347,8 @@ def write_report(docs: Path) -> None:
         "# Benchmarks: speed against accuracy",
         "",
         "Written by `scripts/bench` (`python -m bench.suite`) from "
-        + ", ".join(f"`benchmarks-{k}.json` ({r['machine']}; code at commit "
-                    f"{r.get('commit', 'unknown')})" for k, r in runs.items())
+        + ", ".join(f"`benchmarks-{k}.json` ({r['machine']}; {_commits(r)})"
+                    for k, r in runs.items())
         + ". Frame times are medians (and p95) of frames with the blade in the tissue at "
         "20 mm/s with 1 kHz poses (`cutting`), and of the frames right after with no poses "
         "(`idle`: the body awake and settling; asleep, a frame costs about 10 us). "

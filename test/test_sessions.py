@@ -51,12 +51,16 @@ class Checker:
         assert ok, f"timed out waiting for {what}; last status {self.status}"
 
     def wait_node_done(self, proc, sent=None, timeout_s=120.0):
-        """Until the node has simulated every pose it took (stream stale, no frame waits),
-        and took or counted lost all ``sent`` poses when given (see ``_settled``)."""
+        """Until the node has simulated every pose it took (stream stale, no frame waits) and,
+        on the stamps clock, published the result (no surface waits: on the wall clock a body
+        in motion gives a surface every frame), and took or counted lost all ``sent`` poses
+        when given (see ``_settled``)."""
         self.spin_until(self.node, lambda: False, 0.3)  # statuses queued from before
         self.status = {}
         self.wait(lambda: self.status.get("stream") == "stale"
                   and self.status.get("frames_queued") == "0"
+                  and (self.status.get("frame_clock") == "wall"
+                       or self.status.get("surfaces_queued") == "0")
                   and (sent is None or _settled(self.status, sent)), timeout_s, "the node",
                   [proc])
 

@@ -9,6 +9,7 @@ deserialised on the way in). ``ros2 bag info|play`` and Foxglove read them.
 from __future__ import annotations
 
 import importlib
+import threading
 from pathlib import Path
 from typing import Iterable, Iterator
 
@@ -71,6 +72,7 @@ class BagWriter:
             raise ValueError(f"cannot write a bag at {self.path}: {exc}") from None
         self._connections = {}
         self.counts: dict[str, int] = {}
+        self._lock = threading.Lock()  # the node writes from its executor and output threads
 
     def add_topic(self, topic: str, msgtype: str, offered: Iterable[QoSProfile]) -> None:
         """Registers a topic of ``pkg/msg/Name`` with its publishers' QoS profiles."""
@@ -81,14 +83,16 @@ class BagWriter:
 
     def write(self, topic: str, stamp_ns: int, data: bytes) -> None:
         """One message: its CDR bytes, logged at ``stamp_ns`` [ns] (receive or send time)."""
-        self._writer.write(self._connections[topic], int(stamp_ns), data)
-        self.counts[topic] += 1
+        with self._lock:
+            self._writer.write(self._connections[topic], int(stamp_ns), data)
+            self.counts[topic] += 1
 
     def close(self) -> None:
         """Finishes the MCAP file (summary, index) and writes ``metadata.yaml``."""
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        with self._lock:
+            if self._writer is not None:
+                self._writer.close()
+                self._writer = None
 
 
 def read_messages(path: str | Path, topics: Iterable[str] | None = None) -> \

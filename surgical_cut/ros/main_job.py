@@ -62,7 +62,9 @@ def _table(summary: dict) -> str:
 
 class _Listener:
     """A third process's view of the node over real DDS: the latest tissue/surface Marker and
-    the node's latest diagnostic values."""
+    the node's latest diagnostic values. The Marker is kept as it came and deserialised only
+    for the picture: as message objects, each of the demo's 2 MB Markers took the shared 2
+    cores for longer than a frame of the node."""
 
     def __init__(self):
         import rclpy
@@ -76,12 +78,13 @@ class _Listener:
         self.node = rclpy.create_node("surgical_cut_demo")
         self.marker = None
         self.status: dict[str, str] = {}
-        self.node.create_subscription(Marker, "tissue/surface", self._on_marker, SURFACE_QOS)
+        self.node.create_subscription(Marker, "tissue/surface", self._on_marker, SURFACE_QOS,
+                                      raw=True)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
                                       DIAGNOSTICS_QOS)
 
-    def _on_marker(self, msg):
-        self.marker = msg
+    def _on_marker(self, data: bytes):
+        self.marker = data
 
     def _on_diagnostics(self, msg):
         for status in msg.status:
@@ -89,9 +92,10 @@ class _Listener:
                 self.status = {kv.key: kv.value for kv in status.values}
 
     def node_done(self) -> bool:
-        """Whether the node has simulated every pose it took: its stream went stale (it has
-        taken all there were) and no frame waits."""
-        return self.status.get("stream") == "stale" and self.status.get("frames_queued") == "0"
+        """Whether the node has simulated every pose it took and published the result: its
+        stream went stale (it has taken all there were), no frame and no surface waits."""
+        return self.status.get("stream") == "stale" and \
+            self.status.get("frames_queued") == "0" and self.status.get("surfaces_queued") == "0"
 
     def spin_until(self, done, timeout_s: float) -> bool:
         end = time.monotonic() + timeout_s
@@ -105,7 +109,10 @@ class _Listener:
 
         from .node import CUT_RGBA, TISSUE_RGBA
 
-        m = self.marker
+        from rclpy.serialization import deserialize_message
+        from visualization_msgs.msg import Marker
+
+        m = deserialize_message(self.marker, Marker)
         points = np.array([(p.x, p.y, p.z) for p in m.points], dtype=np.float64).reshape(-1, 3)
         rgb = np.array([(c.r, c.g, c.b) for c in m.colors], dtype=np.float64).reshape(-1, 3)
         tris = np.arange(len(points)).reshape(-1, 3)

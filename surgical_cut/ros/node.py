@@ -4,7 +4,8 @@ Topics, QoS and parameters are listed in README.md ("ROS interface"). Poses arri
 bytes, decoded without building message objects); the pose callback only validates and
 queues. Frames run on the wall clock (a timer at ``frame_rate``) or on the poses' own
 stamps (``frame_clock: stamps``: the same poses give the same frames, so a replay is exact),
-and publish the surface (when it changed) as CDR bytes encoded straight from arrays.
+and publish the surface (when it changed) as CDR bytes encoded straight from arrays, on
+the output thread (``surface_output``) while the next frame simulates.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from array import array
 from collections import defaultdict
 from pathlib import Path
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
@@ -27,8 +27,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 
 from msg_adapters import (POSE_DECODERS, DiagnosticStatus, LossCounter, PoseValidator,
-                          encode_diagnostics, encode_marker_triangles, encode_mesh,
-                          encode_wrench_stamped)
+                          encode_diagnostics, encode_wrench_stamped)
 from surgical_cut import Simulation, default_scene_path, load_scene
 from surgical_cut.simulation import STAGES
 from surgical_cut.stamp_frames import StampFrames
@@ -38,10 +37,12 @@ from surgical_cut.transforms import RigidTransform
 from .bag import BagWriter
 from .console import run_node
 from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS, WRENCH_QOS
+from .surface_output import SurfaceFrame, SurfaceOutput
 
 TISSUE_RGBA = (0.86, 0.48, 0.44, 1.0)
 CUT_RGBA = (0.55, 0.10, 0.12, 1.0)  # vertices of cut walls, so RViz shows where it was cut
-#: Stages of one timer callback in order: the simulation's, then the node's own.
+#: Stages in order: the simulation's, then the output thread's (per surface published), then
+#: the whole frame (the simulation's stages and the frame's own work, not the output's).
 FRAME_STAGES = STAGES + ("encode", "publish", "frame")
 DEVICES_HELP = "'auto' (CUDA when present, else CPU), 'cpu' or 'cuda:N'"
 POSE_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
@@ -231,7 +232,11 @@ class SurgicalCutNode(Node):
             f"scene {self.scene.source} on {self.sim.device}: {len(self.sim.surface()[1])} "
             f"surface triangles, {self.frame_rate:g} frames/s; poses on "
             f"{self.resolve_topic_name(p['pose_topic'])}")
-        self._publish_surface({})  # the rest shape, for whoever joins before the first frame
+        self.output = SurfaceOutput(
+            lambda data: self._publish(self.surface_pub, data),
+            lambda data: self._publish(self.mesh_pub, data), self.frame_id, TISSUE_RGBA,
+            CUT_RGBA, lambda exc: self.get_logger().error(f"publishing the surface: {exc!r}"))
+        self._publish_surface()  # the rest shape, for whoever joins before the first frame
 
     # -- parameters --------------------------------------------------------------------------
 
@@ -396,33 +401,32 @@ class SurgicalCutNode(Node):
             self._cut_totals["cut_edges"] += stats.cut.new_edges
             self._cut_totals["cut_edges_already_cut"] += stats.cut.already_cut
         if stats.surface_changed:
-            self._publish_surface(timings)
+            self._publish_surface()
         timings["frame"] = time.perf_counter() - start
         self.frames += 1
         self._window_frames += 1
         self._window_missed += timings["frame"] > 1.0 / self.frame_rate
+        self._record(timings)
+        self._record_output()
+
+    def _record(self, timings: dict) -> None:
+        """Stage timings [s] into the diagnostics' window and the run's summary."""
         for stage, seconds in timings.items():
             self._window[stage].append(seconds)
             if self.summary_file:
                 self._run[stage].append(seconds)
 
-    def _publish_surface(self, timings: dict) -> None:
-        """The surface as a Marker and a Mesh, stamped with the newest pose it includes (the
-        node's clock before any); adds the ``encode`` and ``publish`` stages to ``timings``."""
-        t0 = time.perf_counter()
+    def _record_output(self) -> None:
+        for encode, publish in self.output.take_timings():
+            self._record({"encode": encode, "publish": publish})
+
+    def _publish_surface(self) -> None:
+        """Hands the surface to the output thread, stamped with the newest pose it includes
+        (the node's clock before any)."""
         vertices, triangles = self.sim.surface()
-        colors = np.tile(np.float32(TISSUE_RGBA), (len(vertices), 1))
-        colors[triangles[self.sim.cut_walls()].ravel()] = CUT_RGBA
         stamp_ns = self._surface_stamp_ns if self._surface_stamp_ns is not None else \
             self.get_clock().now().nanoseconds
-        marker = encode_marker_triangles(vertices, triangles, stamp_ns=stamp_ns,
-                                         frame_id=self.frame_id, ns="surgical_cut",
-                                         color_rgba=TISSUE_RGBA, vertex_colors=colors)
-        mesh = encode_mesh(vertices, triangles)
-        t1 = time.perf_counter()
-        self._publish(self.surface_pub, marker)
-        self._publish(self.mesh_pub, mesh)
-        timings["encode"], timings["publish"] = t1 - t0, time.perf_counter() - t1
+        self.output.submit(SurfaceFrame(vertices, triangles, self.sim.cut_walls(), stamp_ns))
 
     # -- diagnostics -------------------------------------------------------------------------
 
@@ -444,6 +448,8 @@ class SurgicalCutNode(Node):
             ("frame_clock", self.frame_clock),
             ("stream", self.stream_state),
             ("frames_queued", str(len(self._frames) + self._frames.open)),
+            ("surfaces_queued", str(self.output.queued)),
+            ("surfaces_skipped", str(self.output.skipped)),
             ("stale_events", str(self.stale_events)),
             ("poses_lost", str(self.lost.lost)),
             ("bursts", str(self.bursts)),
@@ -507,13 +513,20 @@ class SurgicalCutNode(Node):
         }
 
     def close(self) -> None:
-        """At shutdown: the timing summary (if asked for) and the session bag, finished."""
+        """At shutdown: the last surface out, the timing summary (if asked for) and the
+        session bag, finished."""
+        self.output.close()
+        self._record_output()
         if self.summary_file:
             path = Path(self.summary_file)
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(self.timing_summary(), indent=2) + "\n")
         if self.bag is not None:
             self.bag.close()
+
+    def destroy_node(self) -> None:
+        self.output.close()
+        super().destroy_node()
 
 
 def main(args=None) -> int:

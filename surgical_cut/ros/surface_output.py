@@ -1,0 +1,134 @@
+"""The node's surface output on its own thread: encoding and publishing the Marker and the
+Mesh overlap the next frame's simulation.
+
+On the 2-core CPU a cutting frame of the default scene simulates in about 16 ms, and its
+2 MB Marker and 0.4 MB Mesh take another 4-5 ms to encode, publish and record; one after
+the other they miss a 60 Hz frame. The simulation's Warp kernels and numpy release the
+GIL, so on a second core the output runs beside the next frame (the incision side by side
+in one process: 26.9 ms a cutting frame one after the other, 18.8 ms overlapped).
+
+The newest surface wins: a surface still waiting when the next one comes is replaced and
+counted (``skipped``), as a subscriber's keep-last-1 queue would drop it anyway; the last
+one is always published (``flush``).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from msg_adapters import encode_marker_triangles, encode_mesh
+
+__all__ = ["SurfaceOutput", "SurfaceFrame"]
+
+
+class SurfaceFrame(NamedTuple):
+    """One surface to publish: ``vertices`` [m] (V, 3) float32, ``triangles`` (T, 3) int32,
+    ``walls`` (T,) bool (triangles of cut walls), ``stamp_ns`` of the header [ns]. The
+    arrays must not change afterwards (the simulation makes new ones each frame)."""
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    walls: np.ndarray
+    stamp_ns: int
+
+
+class SurfaceOutput:
+    """Encodes and publishes surfaces on a worker thread.
+
+    Args:
+        send_marker, send_mesh: publish CDR bytes of a Marker and of a Mesh (and record
+            them); called on the worker thread only.
+        frame_id: the header's frame.
+        rgba: the tissue's colour; ``wall_rgba``: the vertices of cut walls'.
+        on_error: called with the exception when an output fails (the worker goes on).
+    """
+
+    def __init__(self, send_marker: Callable[[bytes], None], send_mesh: Callable[[bytes], None],
+                 frame_id: str, rgba, wall_rgba, on_error: Callable[[Exception], None]):
+        self._send_marker, self._send_mesh = send_marker, send_mesh
+        self.frame_id = frame_id
+        self.rgba, self.wall_rgba = tuple(rgba), np.float32(wall_rgba)
+        self._on_error = on_error
+        self._cond = threading.Condition()
+        self._pending: SurfaceFrame | None = None
+        self._busy = False
+        self._closed = False
+        #: surfaces replaced before they were published
+        self.skipped = 0
+        #: surfaces published
+        self.published = 0
+        self._timings: list[tuple[float, float]] = []
+        self._thread = threading.Thread(target=self._run, name="surface_output", daemon=True)
+        self._thread.start()
+
+    def submit(self, frame: SurfaceFrame) -> None:
+        """Queues ``frame`` for publishing, replacing one still waiting."""
+        with self._cond:
+            if self._closed:
+                raise RuntimeError("the surface output is closed")
+            self.skipped += self._pending is not None
+            self._pending = frame
+            self._cond.notify_all()
+
+    @property
+    def queued(self) -> int:
+        """Surfaces waiting or being published (0, 1 or 2)."""
+        with self._cond:
+            return int(self._pending is not None) + int(self._busy)
+
+    def take_timings(self) -> list[tuple[float, float]]:
+        """(encode, publish) [s] of each surface published since the last call."""
+        with self._cond:
+            out, self._timings = self._timings, []
+        return out
+
+    def flush(self, timeout_s: float = 10.0) -> bool:
+        """Waits until every submitted surface is published; False on timeout."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self._pending is None and not self._busy,
+                                       timeout_s)
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Publishes what is waiting, then stops the worker."""
+        self.flush(timeout_s)
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+        self._thread.join(timeout_s)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._pending is not None or self._closed)
+                if self._pending is None:  # closed, nothing left
+                    return
+                frame, self._pending, self._busy = self._pending, None, True
+            try:
+                timing = self._publish(frame)
+            except Exception as exc:  # noqa: BLE001 - reported, and the next surface goes on
+                timing = None
+                self._on_error(exc)
+            with self._cond:
+                self._busy = False
+                if timing is not None:
+                    self.published += 1
+                    self._timings.append(timing)
+                self._cond.notify_all()
+
+    def _publish(self, frame: SurfaceFrame) -> tuple[float, float]:
+        t0 = time.perf_counter()
+        colors = np.tile(np.float32(self.rgba), (len(frame.vertices), 1))
+        colors[frame.triangles[frame.walls].ravel()] = self.wall_rgba
+        marker = encode_marker_triangles(frame.vertices, frame.triangles,
+                                         stamp_ns=frame.stamp_ns, frame_id=self.frame_id,
+                                         ns="surgical_cut", color_rgba=self.rgba,
+                                         vertex_colors=colors)
+        mesh = encode_mesh(frame.vertices, frame.triangles)
+        t1 = time.perf_counter()
+        self._send_marker(marker)
+        self._send_mesh(mesh)
+        return t1 - t0, time.perf_counter() - t1
