@@ -73,6 +73,7 @@ def run(scene, device: str) -> dict:
     print(f"{sim.phyxel_count} phyxels: severed pairs {sim.occlusion.severed}, masks "
           f"{sim.occlusion.mask_count}, pieces {sim.solver.pieces.stats}")
     return {"phyxels": sim.phyxel_count, "substeps": idle[-1].solver.substeps,
+            "integrator": scene.integrator,
             "cutting": cutting, "idle, settling": idle[:IDLE_FRAMES],
             "idle, asleep": asleep}
 
@@ -89,7 +90,8 @@ def main() -> None:
         scenes["100k block"] = 100_000
     lines = ["# Cutting frames by stage", "",
              f"Machine: {describe()}; Warp device `{args.device}`. The incision at 20 mm/s, "
-             f"{RATE:.0f} Hz poses into {1 / FRAME:.0f} Hz frames; medians [ms] over the "
+             f"{RATE:.0f} Hz poses into {1 / FRAME:.0f} Hz frames, the scene's integrator "
+             f"({scene_with(None).integrator}); medians [ms] over the "
              "frames whose blade cut (ray casts ran) and over idle frames after it. "
              f"Regenerate: `.venv/bin/python -m bench.cutting_speed --device {args.device}`.",
              ""]
@@ -102,10 +104,14 @@ def main() -> None:
         frame, substeps = median(result["cutting"], "frame"), median(result["cutting"], "substeps")
         budget = 4.0 if count else 1e3 / 60  # [ms] issue 5: 100k on an H100; default on a CPU
         if (kind == "cuda") == bool(count):
+            iterations = statistics.median(f.solver.iterations for f in result["cutting"])
+            why = (f"one backward-Euler step, a median of {iterations:g} CG iterations"
+                   if result["integrator"] == "implicit" else
+                   f"{result['substeps']} a frame: the explicit stability limit at this "
+                   "spacing and material")
             goals.append(f"- {name} while cutting: {frame:.1f} ms a frame against a goal of "
                          f"{budget:.1f} ms ({'met' if frame <= budget else f'{frame / budget:.1f}x over'}"
-                         f"); the substeps take {substeps:.1f} ms of it ({result['substeps']} a "
-                         "frame: the explicit stability limit at this spacing and material).")
+                         f"); the substeps take {substeps:.1f} ms of it ({why}).")
         for label in ("cutting", "idle, settling", "idle, asleep"):
             frames = result[label]
             lines.append(f"| {name}, {label} | {result['phyxels']} | {result['substeps']} | "
