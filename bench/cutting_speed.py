@@ -6,7 +6,7 @@ stopped as idle while the body settles (no poses: nothing to cut, no ray casts, 
 body still moves), and the frames once it sleeps at rest as asleep. Each stage's median
 over those frames, and the whole frame's. Scenes: the default one, and on GPUs the same block at 100k phyxels.
 
-    .venv/bin/python -m bench.cutting_speed [--device cuda:0]
+    .venv/bin/python -m bench.cutting_speed [--device cuda:0] [--scenes default,100k]
     # writes docs/cutting_speed-<device>.md
 """
 
@@ -84,10 +84,16 @@ def median(frames, stage):
 
 
 def main() -> None:
-    args, kind = device_bench(argparse.ArgumentParser(description=__doc__.split("\n")[0]))
-    scenes = {"default scene": None}
-    if kind == "cuda":
-        scenes["100k block"] = 100_000
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scenes", default="", help="which of 'default' and '100k', comma-"
+                    "separated (default: the default scene, and on a GPU the 100k block too)")
+    args, kind = device_bench(ap)
+    known = {"default": ("default scene", None), "100k": ("100k block", 100_000)}
+    wanted = args.scenes.split(",") if args.scenes else \
+        ["default"] + (["100k"] if kind == "cuda" else [])
+    if not set(wanted) <= set(known):
+        raise SystemExit(f"bench.cutting_speed: --scenes takes {', '.join(known)}")
+    scenes = dict(known[w] for w in wanted)
     lines = ["# Cutting frames by stage", "",
              f"Machine: {describe()}; Warp device `{args.device}`. The incision at 20 mm/s, "
              f"{RATE:.0f} Hz poses into {1 / FRAME:.0f} Hz frames, the scene's integrator "
