@@ -43,6 +43,7 @@ def test_status_counts_poses_and_reports_stages(node):
     _send(node, _pose(0.0, qw=3.0))
     node._on_frame()
     node._on_frame()
+    assert node.output.flush(10.0)  # the surfaces, sent on the output thread
     status = node.diagnostic_status()
     values = dict(status.values)
     assert status.level == 0 and status.hardware_id == "cpu"
@@ -80,3 +81,32 @@ def test_frames_over_budget_raise_a_warning(node, monkeypatch):
     assert status.message.startswith("2 of 2 frames over the 100.0 ms budget")
     node._publish_diagnostics()  # a new window starts clean
     assert node.diagnostic_status().level == 0
+
+
+def test_status_warns_when_a_surface_was_replaced_before_it_went_out(node):
+    import threading
+
+    gate, entered = threading.Event(), threading.Event()
+    send = node.output._send_marker
+
+    def held(data):  # a subscriber's middleware so slow that the next surface comes first
+        entered.set()
+        gate.wait(10.0)
+        send(data)
+
+    assert node.output.flush(10.0)  # the rest shape's, sent at start
+    node.output._send_marker = held
+    node._publish_diagnostics()  # a fresh window
+    node._publish_surface()
+    assert entered.wait(10.0)
+    node._publish_surface()
+    node._publish_surface()  # replaces the one before, which never goes out
+    status = node.diagnostic_status()
+    values = dict(status.values)
+    assert status.level == 1 and "1 surfaces replaced" in status.message
+    assert values["surfaces_skipped"] == "1" and values["surfaces_queued"] == "2"
+    gate.set()
+    assert node.output.flush(10.0)
+    node._publish_diagnostics()
+    status = node.diagnostic_status()
+    assert status.level == 0 and dict(status.values)["surfaces_queued"] == "0"

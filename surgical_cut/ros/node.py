@@ -236,6 +236,7 @@ class SurgicalCutNode(Node):
             lambda data: self._publish(self.surface_pub, data),
             lambda data: self._publish(self.mesh_pub, data), self.frame_id, TISSUE_RGBA,
             CUT_RGBA, lambda exc: self.get_logger().error(f"publishing the surface: {exc!r}"))
+        self._window_skipped = 0  # output.skipped at the window's start
         self._publish_surface()  # the rest shape, for whoever joins before the first frame
 
     # -- parameters --------------------------------------------------------------------------
@@ -431,7 +432,10 @@ class SurgicalCutNode(Node):
     # -- diagnostics -------------------------------------------------------------------------
 
     def diagnostic_status(self) -> DiagnosticStatus:
-        """The status of the frames since the last diagnostics; WARN when any missed its budget."""
+        """The status of the frames (and the surfaces sent) since the last diagnostics; WARN
+        when a frame missed its budget, a surface was replaced before it went out or the
+        stream is stale."""
+        self._record_output()
         elapsed = max(time.monotonic() - self._window_start, 1e-9)
         budget_ms = 1e3 / self.frame_rate
         values = [
@@ -473,6 +477,9 @@ class SurgicalCutNode(Node):
                                  f"the {budget_ms:.1f} ms budget")
         else:
             level, message = 0, f"{self._window_frames} frames within the {budget_ms:.1f} ms budget"
+        skipped = self.output.skipped - self._window_skipped
+        if skipped:
+            level, message = 1, f"{message}; {skipped} surfaces replaced before they went out"
         if self.stale:
             level, message = 1, f"tool stream stale: tool held; {message}"
         return DiagnosticStatus(level, f"{self.get_name()}: simulation", message,
@@ -489,6 +496,7 @@ class SurgicalCutNode(Node):
         self._window.clear()
         self._window_start = time.monotonic()
         self._window_frames = self._window_missed = self._window_poses = 0
+        self._window_skipped = self.output.skipped
 
     @staticmethod
     def _summarize(samples) -> dict:
