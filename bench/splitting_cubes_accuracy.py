@@ -2,8 +2,9 @@
 
 For the default block and a sphere: (a) the initial surface, (b) a planar through-cut,
 (c) a cylinder cut out (the paper's Fig. 9), at several cell sizes. Reported: the two-sided
-Hausdorff distance between our surface and the exact one (surface samples and vertices of
-each, closest points on the other by Warp's BVH query ``mesh_query_point_no_sign``; trimesh's
+Hausdorff distance between our surface and the exact one (vertices, points along the edges
+and area samples of each, drawn independently of the triangles' order; closest points on
+the other by Warp's BVH query ``mesh_query_point_no_sign``; trimesh's
 ``closest_point`` missed the nearest face on large flat meshes) as a fraction of the cell and
 of the body, and the largest relative volume error over the pieces (matched by volume rank).
 
@@ -77,11 +78,30 @@ def _distances(target: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     return out.numpy()
 
 
+def _samples(mesh: trimesh.Trimesh, n: int, per_edge: int = 8) -> np.ndarray:
+    """Points of ``mesh`` [m] for the Hausdorff estimate, the same whatever the order of its
+    triangles and of their corners: its vertices, ``per_edge`` points along each edge (the
+    creases, where two surfaces part most) and ``n`` area-weighted samples drawn with a fixed
+    seed from the triangles sorted by their sorted corners."""
+    tri = mesh.vertices[mesh.faces]  # (T, 3, 3)
+    corners = np.lexsort((tri[..., 2], tri[..., 1], tri[..., 0]), axis=-1)  # (T, 3)
+    tri = np.take_along_axis(tri, corners[..., None], axis=1)
+    tri = tri[np.lexsort(tri.reshape(len(tri), 9).T[::-1])]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(tri), size=n, p=area / area.sum())
+    r1, r2 = np.sqrt(rng.random(n))[:, None], rng.random(n)[:, None]
+    on_faces = (1 - r1) * tri[pick, 0] + r1 * (1 - r2) * tri[pick, 1] + r1 * r2 * tri[pick, 2]
+    ends = mesh.vertices[mesh.edges_unique]  # (E, 2, 3)
+    t = ((np.arange(per_edge) + 0.5) / per_edge)[None, :, None]
+    on_edges = ((1 - t) * ends[:, :1] + t * ends[:, 1:]).reshape(-1, 3)
+    return np.concatenate([mesh.vertices, on_edges, on_faces])
+
+
 def _hausdorff(a: trimesh.Trimesh, b: trimesh.Trimesh, n: int = 50000) -> float:
     worst = 0.0
     for x, y in ((a, b), (b, a)):
-        points = np.concatenate([trimesh.sample.sample_surface(x, n, seed=0)[0], x.vertices])
-        worst = max(worst, float(_distances(y, points).max()))
+        worst = max(worst, float(_distances(y, _samples(x, n)).max()))
     return worst
 
 
@@ -138,9 +158,9 @@ def write(rows: list[dict], machine: str) -> None:
         "",
         "Written by `.venv/bin/python -m bench.splitting_cubes_accuracy`. Reference: manifold3d "
         "(a 256-segment sphere, the block as is, a 64-segment cylinder matching the cut's). "
-        "Hausdorff: two-sided, over 50k surface samples and all vertices of each surface "
-        "(closest points by Warp's BVH): an estimate from below, which moves by up to ~0.1 "
-        "cell between runs that order the triangles differently. Volume error: largest over "
+        "Hausdorff: two-sided, over all vertices of each surface, 8 points along each of its "
+        "edges and 50k area samples (closest points by Warp's BVH): an estimate from below, "
+        "the same whatever the order of the triangles. Volume error: largest over "
         "the exact pieces, matched "
         "with ours by volume rank. Where the cut plane meets the sphere at a grazing angle, a "
         "grid node can lie in a wedge whose connection to its piece passes between nodes: it "
