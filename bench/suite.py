@@ -244,8 +244,9 @@ def measure(device: str, out: Path, parts=PARTS, integrator: str = "explicit") -
     commit = _commit()
     at.update({part: commit for part in parts})
     result.update({"machine": describe(), "device": device, "kind": kind,
-                   "integrator": integrator, "commit": commit, "part_commits": at,
-                   "bandwidth": copy_bandwidth(device)})
+                   "integrator": integrator, "commit": commit, "part_commits": at})
+    if "scaling" in parts or "bandwidth" not in result:  # the scaling's floors use it
+        result["bandwidth"] = copy_bandwidth(device)
 
     def save() -> None:  # after each measurement: a run cut short keeps what it measured
         out.write_text(json.dumps(result, indent=1) + "\n")

@@ -353,7 +353,8 @@ def write_report(docs: Path) -> None:
         "20 mm/s with 1 kHz poses (`cutting`), and of the frames right after with no poses "
         "(`idle`: the body awake and settling; asleep, a frame costs about 10 us). "
         "Comparisons between devices are between their own runs; ratios within a table are "
-        "from one run. Cut errors: two-sided Hausdorff distance to manifold3d's exact "
+        "from one run. Cut errors (every table's, from the CPU explicit run's sweep): "
+        "two-sided Hausdorff distance to manifold3d's exact "
         "boolean / block length (the plane cut for the default scene, the cylinder for the "
         "paper's cut). Elastic error: the cantilever's tip against scikit-fem at the same "
         "number of phyxels across its height as the block has.",
