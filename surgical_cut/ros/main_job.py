@@ -105,12 +105,12 @@ class _Listener:
 
     def picture(self) -> np.ndarray:
         """The tissue (left) and the cut walls alone (right), as the node coloured them."""
+        from rclpy.serialization import deserialize_message
+        from visualization_msgs.msg import Marker
+
         from surgical_cut.render import render_surface
 
         from .node import CUT_RGBA, TISSUE_RGBA
-
-        from rclpy.serialization import deserialize_message
-        from visualization_msgs.msg import Marker
 
         m = deserialize_message(self.marker, Marker)
         points = np.array([(p.x, p.y, p.z) for p in m.points], dtype=np.float64).reshape(-1, 3)
