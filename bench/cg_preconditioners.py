@@ -1,0 +1,166 @@
+"""CG iterations of the implicit solver with its Jacobi preconditioner and with a two-level one.
+
+The default scene's incision (implicit, CPU): every frame, the system the solver solves
+(``A dv = b``, A = M (1 + c dt) + dt^2 K, contact-filtered) is taken as it stands and solved
+again in numpy with each preconditioner, stopping where the solver stops (r.z at the
+floor, or CG_TOLERANCE^2 of its start):
+
+- ``jacobi``: the solver's own (its count matches the solver's to within an iteration);
+- ``two-level``: additive, D^-1 r + P (P^T A P)^-1 P^T r, P the translations of aggregates
+  of 2 x 2 x 2 phyxels (fixed ones left out), the coarse operator probed from A this frame;
+- ``two-level, stale``: the same with the coarse operator of the first frame, never rebuilt
+  (what a solver could afford: probing it takes 3 matrix products per aggregate).
+
+Iteration counts only: the cost of an iteration with the coarse correction (a restriction,
+a dense coarse product, a prolongation) is not measured here.
+
+    .venv/bin/python -m bench.cg_preconditioners   # writes docs/cg_preconditioners-cpu.md
+"""
+
+from __future__ import annotations
+
+import statistics
+
+import numpy as np
+import warp as wp
+
+from bench.machine import describe, write_doc
+from surgical_cut import Simulation, default_scene_path, load_scene
+from surgical_cut.meshless.implicit import ImplicitSolver
+from surgical_cut.trajectories import make_trajectory
+
+FRAME = 1 / 60
+RATE = 1000.0
+AGGREGATE = 2  # phyxels along each side of an aggregate
+METHODS = ("jacobi", "two-level", "two-level, stale")
+
+
+def pcg(apply_a, b, x0, precondition, filtered, tolerance2, floor, max_iterations=1000) -> int:
+    """Iterations of filtered PCG from ``x0`` until r.z <= max(tolerance2 r0.z0, floor)."""
+    x = x0.copy()
+    r = filtered(b - apply_a(x))
+    z = filtered(precondition(r))
+    p, rz = z.copy(), r @ z
+    stop = max(tolerance2 * rz, floor)
+    for k in range(max_iterations + 1):
+        if rz <= stop:
+            return k
+        ap = apply_a(p)
+        alpha = rz / (p @ ap)
+        x += alpha * p
+        r -= alpha * ap
+        z = filtered(precondition(r))
+        rz, rz_old = r @ z, rz
+        p = z + (rz / rz_old) * p
+    return max_iterations
+
+
+class Probe:
+    """Wraps ``ImplicitSolver._solve``: each solve runs as the solver does, then is solved
+    again with every preconditioner; ``counts[method]`` lists the iterations per solve."""
+
+    def __init__(self, sim: Simulation):
+        self.model = m = sim.solver.model
+        rest = m.rest.numpy().astype(np.float64)
+        fixed = m.fixed.numpy() != 0
+        cells = np.floor((rest - rest.min(axis=0)) / (AGGREGATE * m.spacing) + 1e-6).astype(int)
+        _, aggregate = np.unique(cells[~fixed], axis=0, return_inverse=True)
+        count = int(aggregate.max()) + 1
+        self.prolong = np.zeros((3 * m.count, 3 * count))  # P: aggregate translations
+        rows = np.flatnonzero(~fixed)
+        for axis in range(3):
+            self.prolong[3 * rows + axis, 3 * aggregate.ravel() + axis] = 1.0
+        self.coarse_dofs = 3 * count
+        self.counts = {name: [] for name in METHODS}
+        self.solver_counts: list[int] = []
+        self._stale = None
+        self._x = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
+        self._ax = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
+
+    def install(self) -> None:
+        original = ImplicitSolver._solve
+        probe = self
+
+        def solve(solver: ImplicitSolver) -> None:
+            system = (solver._rhs.numpy().astype(np.float64).ravel(),
+                      solver._dv.numpy().astype(np.float64).ravel(),
+                      solver._normal.numpy().astype(np.float64),
+                      np.repeat(solver._inverse.numpy().astype(np.float64), 3))
+            original(solver)
+            probe.solver_counts.append(int(solver._count.numpy()[0]))
+            probe.compare(solver, *system)
+
+        ImplicitSolver._solve = solve
+
+    def _apply(self, solver: ImplicitSolver, x: np.ndarray) -> np.ndarray:
+        self._x.assign(x.reshape(-1, 3).astype(np.float32))
+        solver._apply_matrix(self._x, self._ax)
+        return self._ax.numpy().astype(np.float64).ravel()
+
+    def compare(self, solver, rhs, dv0, normal, inverse) -> None:
+        def apply_a(x):
+            return self._apply(solver, x)
+
+        def filtered(r):
+            r3 = r.reshape(-1, 3)
+            return (r3 - (r3 * normal).sum(axis=1, keepdims=True) * normal).ravel()
+
+        p = self.prolong
+        coarse = p.T @ np.stack([apply_a(p[:, c]) for c in range(p.shape[1])], axis=1)
+        fresh = np.linalg.inv(coarse)
+        if self._stale is None:
+            self._stale = fresh
+        floor = solver.floor ** 2 * solver._gravity_scale * solver._dt ** 2
+        tolerance2 = solver.tolerance ** 2
+        for name, inverse_coarse in (("jacobi", None), ("two-level", fresh),
+                                     ("two-level, stale", self._stale)):
+            def precondition(r, ci=inverse_coarse):
+                z = inverse * r
+                return z if ci is None else z + p @ (ci @ (p.T @ r))
+            self.counts[name].append(pcg(apply_a, rhs, dv0, precondition, filtered,
+                                         tolerance2, floor))
+
+
+def main() -> None:
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    scene = load_scene(default_scene_path())
+    sim = Simulation(scene, device="cpu")
+    sim.substepper.use_graphs = False  # each solve runs through Python, to be probed
+    probe = Probe(sim)
+    probe.install()
+    traj = make_trajectory("incision", scene.bounds, speed=0.02)
+    t, cutting = 0.0, []
+    while t < traj.duration:
+        for s in np.arange(t, t + FRAME, 1 / RATE):
+            p, q = traj.pose(s)
+            sim.push_tool_pose(s, p[0], q[0])
+        t += FRAME
+        before = len(probe.solver_counts)
+        stats = sim.step(FRAME)
+        if stats.occlusion is not None and stats.occlusion.pairs:
+            cutting += range(before, len(probe.solver_counts))
+    spikes = [k for k in cutting if probe.counts["jacobi"][k] >= 60]
+    mismatch = max(abs(a - b) for a, b in zip(probe.counts["jacobi"], probe.solver_counts))
+    lines = ["# CG preconditioners of the implicit solver", "",
+             f"Machine: {describe()}. Written by `.venv/bin/python -m bench.cg_preconditioners`"
+             f". The default scene ({sim.phyxel_count} phyxels, implicit) along the incision: "
+             f"{len(cutting)} cutting frames, each frame's system solved again in numpy "
+             "with each preconditioner, stopping as the solver does (see the module's "
+             f"docstring). Coarse space: {probe.coarse_dofs} dofs (translations of "
+             f"{AGGREGATE} x {AGGREGATE} x {AGGREGATE}-phyxel aggregates). The Jacobi counts "
+             f"match the solver's own to within {mismatch} iteration(s). Iterations only: "
+             "the cost of the coarse correction per iteration is not measured.", "",
+             "| preconditioner | median | p95 | max | median of the spike frames "
+             f"({len(spikes)} with Jacobi >= 60) |", "|---|---:|---:|---:|---:|"]
+    for name in METHODS:
+        c = [probe.counts[name][k] for k in cutting]
+        s = [probe.counts[name][k] for k in spikes]
+        lines.append(f"| {name} | {statistics.median(c):g} | {np.percentile(c, 95):.0f} | "
+                     f"{max(c)} | {statistics.median(s) if s else float('nan'):g} |")
+    print(*lines[-3:], sep="\n")
+    write_doc("cg_preconditioners-cpu.md", lines)
+
+
+if __name__ == "__main__":
+    main()
