@@ -1,18 +1,19 @@
-"""CG iterations of the implicit solver with its Jacobi preconditioner and with a two-level one.
+"""CG iterations of the implicit solver with a Jacobi preconditioner and with two-level ones.
 
 The default scene's incision (implicit, CPU): every frame, the system the solver solves
 (``A dv = b``, A = M (1 + c dt) + dt^2 K, contact-filtered) is taken as it stands and solved
-again in numpy with each preconditioner, stopping where the solver stops (r.z at the
-floor, or CG_TOLERANCE^2 of its start):
+again in numpy with each preconditioner, stopping as the solver does: when r.z (each
+preconditioner's own) falls to the floor, or to CG_TOLERANCE^2 of Jacobi's r.z at the
+start:
 
-- ``jacobi``: the solver's own (its count matches the solver's to within an iteration);
+- ``jacobi``: D^-1 r, what the solver used before its coarse space;
 - ``two-level``: additive, D^-1 r + P (P^T A P)^-1 P^T r, P the translations of aggregates
   of 2 x 2 x 2 phyxels (fixed ones left out), the coarse operator probed from A this frame;
-- ``two-level, stale``: the same with the coarse operator of the first frame, never rebuilt
-  (what a solver could afford: probing it takes 3 matrix products per aggregate).
+- ``two-level, stale``: the same with the coarse operator of the first frame, never rebuilt;
+- ``the solver``: its own count (two-level, ``COARSE_SIDE``^3 aggregates, the operator of
+  its first step; its tolerance relative to Jacobi's r.z, see ``implicit``).
 
-Iteration counts only: the cost of an iteration with the coarse correction (a restriction,
-a dense coarse product, a prolongation) is not measured here.
+Iteration counts only: what an iteration costs is in ``bench.cutting_speed``.
 
     .venv/bin/python -m bench.cg_preconditioners   # writes docs/cg_preconditioners-cpu.md
 """
@@ -32,16 +33,18 @@ from surgical_cut.trajectories import make_trajectory
 FRAME = 1 / 60
 RATE = 1000.0
 AGGREGATE = 2  # phyxels along each side of an aggregate
-METHODS = ("jacobi", "two-level", "two-level, stale")
+METHODS = ("jacobi", "two-level", "two-level, stale", "the solver")
 
 
-def pcg(apply_a, b, x0, precondition, filtered, tolerance2, floor, max_iterations=1000) -> int:
-    """Iterations of filtered PCG from ``x0`` until r.z <= max(tolerance2 r0.z0, floor)."""
+def pcg(apply_a, b, x0, precondition, jacobi, filtered, tolerance2, floor,
+        max_iterations=1000) -> int:
+    """Iterations of filtered PCG from ``x0`` until r.z <= max(tolerance2 r0.J r0, floor),
+    J the Jacobi preconditioner (the (3N,) inverse diagonal ``jacobi``)."""
     x = x0.copy()
     r = filtered(b - apply_a(x))
     z = filtered(precondition(r))
     p, rz = z.copy(), r @ z
-    stop = max(tolerance2 * rz, floor)
+    stop = max(tolerance2 * (r @ (jacobi * r)), floor)
     for k in range(max_iterations + 1):
         if rz <= stop:
             return k
@@ -72,7 +75,6 @@ class Probe:
             self.prolong[3 * rows + axis, 3 * aggregate.ravel() + axis] = 1.0
         self.coarse_dofs = 3 * count
         self.counts = {name: [] for name in METHODS}
-        self.solver_counts: list[int] = []
         self._stale = None
         self._x = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
         self._ax = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
@@ -87,7 +89,7 @@ class Probe:
                       solver._normal.numpy().astype(np.float64),
                       np.repeat(solver._inverse.numpy().astype(np.float64), 3))
             original(solver)
-            probe.solver_counts.append(int(solver._count.numpy()[0]))
+            probe.counts["the solver"].append(int(solver._count.numpy()[0]))
             probe.compare(solver, *system)
 
         ImplicitSolver._solve = solve
@@ -117,7 +119,7 @@ class Probe:
             def precondition(r, ci=inverse_coarse):
                 z = inverse * r
                 return z if ci is None else z + p @ (ci @ (p.T @ r))
-            self.counts[name].append(pcg(apply_a, rhs, dv0, precondition, filtered,
+            self.counts[name].append(pcg(apply_a, rhs, dv0, precondition, inverse, filtered,
                                          tolerance2, floor))
 
 
@@ -136,21 +138,25 @@ def main() -> None:
             p, q = traj.pose(s)
             sim.push_tool_pose(s, p[0], q[0])
         t += FRAME
-        before = len(probe.solver_counts)
+        before = len(probe.counts["the solver"])
         stats = sim.step(FRAME)
         if stats.occlusion is not None and stats.occlusion.pairs:
-            cutting += range(before, len(probe.solver_counts))
+            cutting += range(before, len(probe.counts["the solver"]))
     spikes = [k for k in cutting if probe.counts["jacobi"][k] >= 60]
-    mismatch = max(abs(a - b) for a, b in zip(probe.counts["jacobi"], probe.solver_counts))
     lines = ["# CG preconditioners of the implicit solver", "",
              f"Machine: {describe()}. Written by `.venv/bin/python -m bench.cg_preconditioners`"
              f". The default scene ({sim.phyxel_count} phyxels, implicit) along the incision: "
              f"{len(cutting)} cutting frames, each frame's system solved again in numpy "
              "with each preconditioner, stopping as the solver does (see the module's "
              f"docstring). Coarse space: {probe.coarse_dofs} dofs (translations of "
-             f"{AGGREGATE} x {AGGREGATE} x {AGGREGATE}-phyxel aggregates). The Jacobi counts "
-             f"match the solver's own to within {mismatch} iteration(s). Iterations only: "
-             "the cost of the coarse correction per iteration is not measured.", "",
+             f"{AGGREGATE} x {AGGREGATE} x {AGGREGATE}-phyxel aggregates); the solver's own: "
+             f"{sim.solver.coarse_size} dofs. Before the solver had a coarse space, the "
+             "numpy Jacobi counts matched its own to within 3 iterations. The systems are "
+             "those along the solver's own path. A count is not an accuracy: r.z with a coarse "
+             "part weighs the smooth residual that Jacobi's leaves out, so at the floor a "
+             "two-level solve is the more accurate (the settled default block: 0.5 um from a "
+             "tightly converged sag, Jacobi's 4.2 um). Iterations only: what an iteration "
+             "costs is in `cutting_speed-cpu.md`.", "",
              "| preconditioner | median | p95 | max | median of the spike frames "
              f"({len(spikes)} with Jacobi >= 60) |", "|---|---:|---:|---:|---:|"]
     for name in METHODS:

@@ -215,3 +215,23 @@ def test_a_slender_beam_settles_without_swaying():
         tips.append(-float(probe.displacements(solver, stepper.state)[0].numpy()[0, 2]))
     assert np.ptp(tips[-15:]) < 0.01 * tips[-1]
     assert tips[-1] == pytest.approx(2.32e-3, rel=0.02)  # the explicit solver's settled tip
+
+
+def test_the_coarse_space_takes_fewer_iterations_to_a_sag_at_least_as_accurate():
+    """A clamped 480-phyxel block sagging from rest under gravity for 40 frames: CG with the
+    two-level preconditioner takes fewer iterations than with Jacobi alone, and ends nearer
+    the state that tightly converged solves reach."""
+    def sag(**options):
+        model, _ = clamped_block(spacing=0.002, damping=30.0)
+        solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0, **options)
+        stepper = Substepper(solver)
+        iterations = sum(stepper.frame(Control("cpu"), 1 / 60).iterations for _ in range(40))
+        return stepper.state.x.numpy()[:, 2] - model.rest.numpy()[:, 2], iterations, solver
+
+    exact, _, _ = sag(tolerance=1e-6, floor=1e-6)
+    jacobi, jacobi_iterations, alone = sag(coarse=False)
+    two_level, iterations, solver = sag()
+    assert alone.coarse_size == 0 and solver.coarse_size >= 3 * 8
+    assert iterations < jacobi_iterations
+    assert np.abs(exact).max() > 1e-4
+    assert np.abs(two_level - exact).max() <= np.abs(jacobi - exact).max()

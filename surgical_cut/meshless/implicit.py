@@ -14,10 +14,18 @@ above 1 / dt lose their energy in a few steps (implicit Euler's numerical dampin
 the explicit solver keeps. The static state is the same (its right-hand side is the exact
 force).
 
-CG (Jacobi-preconditioned) keeps its scalars on the device and stops when r.z falls to
+CG keeps its scalars on the device and stops when r.z falls to
 ``CG_TOLERANCE``^2 of its start or ``CG_FLOOR``^2 of the gravity step's, whichever is
 larger, or after ``CG_ITERATIONS``. Captured in a graph, the loop is a conditional node: a
-frame is still one graph with no copy. (Warp's ``warp.optim.linear.cg`` does the same on
+frame is still one graph with no copy.
+
+The preconditioner is two-level and additive: Jacobi plus a coarse correction
+P A_c^-1 P^T r, P the rigid translations of aggregates of ``COARSE_SIDE``^3 phyxels (the
+fixed ones left out) and A_c = P^T A P, probed from A at the first step of each step length
+and kept (``bench/cg_preconditioners.py``: an operator of the first frame does as well as a
+fresh one after 85 frames of cutting). Jacobi resolves the stiff, local modes; the slow,
+global ones it leaves to the coarse space (the frames after the blade crosses a row of
+phyxels: a p95 of 87 iterations with Jacobi alone on the default scene). (Warp's ``warp.optim.linear.cg`` does the same on
 CUDA, but its tiled dot products take milliseconds each on the CPU.)
 """
 
@@ -29,9 +37,11 @@ import numpy as np
 import warp as wp
 
 from .kernels import (CG_PAP, CG_RZ, CG_RZ_NEW, accumulate_dot, advance_implicit_phyxels,
-                      apply_implicit_matrix, apply_phyxel_stiffness, close_conjugate_gradients,
-                      compute_implicit_diagonal, compute_implicit_rhs, compute_phyxel_tangents,
+                      apply_coarse_inverse, apply_implicit_matrix, apply_phyxel_stiffness,
+                      clear_scalar, close_conjugate_gradients, compute_implicit_diagonal,
+                      compute_implicit_rhs, compute_phyxel_tangents, fill_coarse_probe,
                       limit_conjugate_gradients, predict_tool_contact,
+                      prolong_coarse_correction, restrict_to_coarse,
                       start_conjugate_gradients, step_conjugate_gradients,
                       turn_conjugate_gradients)
 from .model import Model, State
@@ -70,6 +80,38 @@ CONTACT_MARGIN_SPACINGS = 0.25
 CHECK_EVERY = 4
 #: Entries each thread sums in a dot product.
 DOT_CHUNK = 64
+#: Phyxel spacings along each side of a coarse aggregate...
+COARSE_SIDE = 3
+#: ...made larger where there would be more aggregates than this (the coarse inverse is
+#: dense: (3 C)^2 floats, and probing it takes 3 C products with A).
+COARSE_MAX = 400
+#: Fewer aggregates than this and Jacobi works alone: a coarse space of a few translations
+#: holds no smooth mode the clamped body has (a 60-phyxel block's 2 aggregates made CG
+#: stop 15 % sooner and 1.6x less accurate at the default tolerance).
+COARSE_MIN = 8
+
+
+def coarse_aggregates(rest: np.ndarray, fixed: np.ndarray, spacing: float,
+                      side: float = COARSE_SIDE, most: int = COARSE_MAX):
+    """Aggregates of the free phyxels: cubes of ``side`` spacings over rest positions [m]
+    (N, 3), grown until there are at most ``most``. Returns each phyxel's aggregate (N,)
+    int32 (-1: fixed), and the members of each aggregate as CSR (start (A + 1,), members)."""
+    free = np.flatnonzero(~fixed)
+    aggregate = np.full(len(rest), -1, np.int32)
+    if len(free) == 0:
+        return aggregate, np.zeros(1, np.int32), np.zeros(0, np.int32)
+    lo = rest[free].min(axis=0)
+    while True:
+        cells = np.floor((rest[free] - lo) / (side * spacing) + 1e-6).astype(np.int64)
+        _, index = np.unique(cells, axis=0, return_inverse=True)
+        if index.max() < most:
+            break
+        side *= 1.25
+    aggregate[free] = index.ravel()
+    order = np.argsort(aggregate[free], kind="stable")
+    members = free[order].astype(np.int32)
+    start = np.searchsorted(aggregate[free][order], np.arange(index.max() + 2)).astype(np.int32)
+    return aggregate, start, members
 
 
 class ImplicitSolver(Solver):
@@ -85,11 +127,14 @@ class ImplicitSolver(Solver):
             most this.
         tolerance, floor, max_iterations: where CG stops (``CG_TOLERANCE``, ``CG_FLOOR``,
             ``CG_ITERATIONS``).
+        coarse: the coarse space of the preconditioner (False: Jacobi alone, for
+            comparisons).
     """
 
     def __init__(self, model: Model, gravity, damping: float,
                  max_step: float = IMPLICIT_STEP, tolerance: float = CG_TOLERANCE,
-                 floor: float = CG_FLOOR, max_iterations: int = CG_ITERATIONS):
+                 floor: float = CG_FLOOR, max_iterations: int = CG_ITERATIONS,
+                 coarse: bool = True):
         super().__init__(model, gravity, damping)
         if not (math.isfinite(max_step) and max_step > 0):
             raise ValueError(f"max_step must be a positive number of seconds, got {max_step!r}")
@@ -119,6 +164,19 @@ class ImplicitSolver(Solver):
         self._count = wp.zeros(1, dtype=wp.int32, device=d)
         self._going = wp.zeros(1, dtype=wp.int32, device=d)
         self._dt = 0.0  # the step the CG iterations stand for
+        aggregate, start, members = coarse_aggregates(
+            model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0, model.spacing)
+        aggregates = len(start) - 1
+        self._coarse_size = 3 * aggregates if coarse and aggregates >= COARSE_MIN else 0
+        self._aggregate = wp.array(aggregate, dtype=wp.int32, device=d)
+        self._members_start = wp.array(start, dtype=wp.int32, device=d)
+        self._members = wp.array(members if len(members) else np.zeros(1, np.int32),
+                                 dtype=wp.int32, device=d)
+        c = max(self._coarse_size, 1)
+        self._coarse_inverse = wp.zeros((c, c), dtype=float, device=d)
+        self._coarse_r = wp.zeros(c, dtype=float, device=d)
+        self._coarse_z = wp.zeros(c, dtype=float, device=d)
+        self._coarse_dt: float | None = None  # the step length A_c was probed for
         #: P-wave modulus [Pa], for the preconditioner's estimate of K's diagonal
         self._modulus = model.lam_stvk + model.kv + 2.0 * model.mu
         #: sum m |g|^2 [kg m^2/s^4]: the gravity step's r.z is this times dt^2
@@ -129,6 +187,11 @@ class ImplicitSolver(Solver):
     def stable_dt(self) -> float:
         """The longest step [s] (``max_step``): backward Euler has no stability limit."""
         return self.max_step
+
+    @property
+    def coarse_size(self) -> int:
+        """Unknowns of the preconditioner's coarse space (0: Jacobi alone)."""
+        return self._coarse_size
 
     def refresh(self) -> float:
         """Nothing to remeasure after a cut: returns ``stable_dt`` [s]."""
@@ -145,6 +208,8 @@ class ImplicitSolver(Solver):
         self._dt = float(dt)
         self._elastic_forces(state_in, state_out, dt)
         self._tangents(state_in.x, state_out.plastic)
+        if self._coarse_dt != self._dt and not wp.get_device(d).is_capturing:
+            self._probe_coarse()
         self._stiffness(state_in.v)
         wp.launch(compute_implicit_rhs, dim=m.count,
                   inputs=[state_in.v, m.mass, m.fixed, self.own_force, self.pair_force,
@@ -201,8 +266,48 @@ class ImplicitSolver(Solver):
                           m.mu, m.kv, m.ks, self._deformation, self._stress, self._cofactor],
                   outputs=[self._own_dk, self._pair_dk], device=m.device)
 
+    def _probe_coarse(self) -> None:
+        """A_c = P^T A P for this step length, column by column, and its inverse (dense, on
+        the host: a few hundred unknowns)."""
+        m = self.model
+        size = self._coarse_size
+        if size == 0:
+            return
+        d = m.device
+        columns = np.empty((size, size))
+        for col in range(size):
+            wp.launch(fill_coarse_probe, dim=m.count, inputs=[self._aggregate, col // 3, col % 3],
+                      outputs=[self._p], device=d)
+            self._apply_matrix(self._p, self._ap)
+            wp.launch(restrict_to_coarse, dim=size // 3,
+                      inputs=[self._ap, self._members_start, self._members],
+                      outputs=[self._coarse_r], device=d)
+            columns[:, col] = self._coarse_r.numpy()
+        coarse = 0.5 * (columns + columns.T)  # symmetric up to float32 round-off
+        self._coarse_inverse.assign(np.linalg.inv(coarse).astype(np.float32))
+        self._coarse_dt = self._dt
+
+    def _correct(self, guarded: bool, start: bool) -> bool:
+        """z += S P A_c^-1 P^T r (and p = z at CG's start); False when there is no coarse
+        operator for this step length (Jacobi alone)."""
+        m = self.model
+        if self._coarse_size == 0 or self._coarse_dt != self._dt:
+            return False
+        d = m.device
+        wp.launch(restrict_to_coarse, dim=self._coarse_size // 3,
+                  inputs=[self._r, self._members_start, self._members],
+                  outputs=[self._coarse_r], device=d)
+        wp.launch(apply_coarse_inverse, dim=self._coarse_size,
+                  inputs=[self._coarse_inverse, self._coarse_r], outputs=[self._coarse_z],
+                  device=d)
+        wp.launch(prolong_coarse_correction, dim=m.count,
+                  inputs=[self._scalars, self._going, int(guarded), int(start), self._coarse_z,
+                          self._aggregate, self._normal],
+                  outputs=[self._z, self._p], device=d)
+        return True
+
     def _solve(self) -> None:
-        """Jacobi-preconditioned, contact-filtered CG for ``_dv`` from ``_rhs``, starting
+        """Two-level preconditioned, contact-filtered CG for ``_dv`` from ``_rhs``, starting
         from the prescribed contact motion in ``_dv``."""
         m = self.model
         d = m.device
@@ -211,11 +316,16 @@ class ImplicitSolver(Solver):
                   inputs=[self._rhs, self._ap, self._normal, self._inverse],
                   outputs=[self._r, self._reaction, self._z, self._p], device=d)
         self._scalars.zero_()
+        # the tolerance is relative to Jacobi's r.z: the coarse part only adds to r.z, so
+        # CG stops no earlier than it would with Jacobi alone
         self._dot(self._r, self._z, CG_RZ)
         wp.launch(limit_conjugate_gradients, dim=1,
                   inputs=[self._scalars, self.tolerance ** 2,
                           self.floor ** 2 * self._gravity_scale * self._dt ** 2],
                   outputs=[self._count, self._going], device=d)
+        if self._correct(guarded=False, start=True):
+            wp.launch(clear_scalar, dim=1, inputs=[self._scalars, CG_RZ], device=d)
+            self._dot(self._r, self._z, CG_RZ)
         device = wp.get_device(d)
         if device.is_capturing:
             wp.capture_while(self._going, self._iterate)
@@ -235,6 +345,7 @@ class ImplicitSolver(Solver):
                   inputs=[self._scalars, self._going, self._inverse, self._normal, self._p,
                           self._ap],
                   outputs=[self._dv, self._r, self._reaction, self._z], device=d)
+        self._correct(guarded=True, start=False)
         self._dot(self._r, self._z, CG_RZ_NEW)
         wp.launch(turn_conjugate_gradients, dim=m.count,
                   inputs=[self._scalars, self._going, self._z], outputs=[self._p], device=d)

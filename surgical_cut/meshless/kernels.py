@@ -847,6 +847,12 @@ def accumulate_dot(a: wp.array(dtype=wp.vec3), b: wp.array(dtype=wp.vec3), count
 
 
 @wp.kernel
+def clear_scalar(scalars: wp.array(dtype=wp.float64), slot: int):
+    """scalars[slot] = 0, before a sum is taken again."""
+    scalars[slot] = wp.float64(0.0)
+
+
+@wp.kernel
 def limit_conjugate_gradients(scalars: wp.array(dtype=wp.float64), relative2: float,
                               floor: float, count: wp.array(dtype=wp.int32),
                               going: wp.array(dtype=wp.int32)):
@@ -940,6 +946,62 @@ def turn_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.arra
     if going[0] == 0 or scalars[CG_PAP] <= wp.float64(0.0):
         return
     p[j] = z[j] + float(scalars[CG_RZ_NEW] / scalars[CG_RZ]) * p[j]
+
+
+@wp.kernel
+def fill_coarse_probe(aggregate: wp.array(dtype=wp.int32), a: int, axis: int,
+                      x: wp.array(dtype=wp.vec3)):
+    """x = the unit translation of aggregate ``a`` along ``axis`` (a column of P), 0
+    elsewhere."""
+    j = wp.tid()
+    v = wp.vec3(0.0)
+    if aggregate[j] == a:
+        v[axis] = 1.0
+    x[j] = v
+
+
+@wp.kernel
+def restrict_to_coarse(r: wp.array(dtype=wp.vec3), start: wp.array(dtype=wp.int32),
+                       members: wp.array(dtype=wp.int32), coarse: wp.array(dtype=float)):
+    """P^T r: each aggregate's sum of its members' r, (3 A,) (a fixed order: no atomics,
+    so the same inputs give the same bits)."""
+    a = wp.tid()
+    s = wp.vec3(0.0)
+    for k in range(start[a], start[a + 1]):
+        s += r[members[k]]
+    coarse[3 * a + 0] = s[0]
+    coarse[3 * a + 1] = s[1]
+    coarse[3 * a + 2] = s[2]
+
+
+@wp.kernel
+def apply_coarse_inverse(inverse: wp.array2d(dtype=float), r: wp.array(dtype=float),
+                         z: wp.array(dtype=float)):
+    """z = A_c^-1 r, dense (C, C) times (C,)."""
+    k = wp.tid()
+    s = float(0.0)
+    for i in range(r.shape[0]):
+        s += inverse[k, i] * r[i]
+    z[k] = s
+
+
+@wp.kernel
+def prolong_coarse_correction(scalars: wp.array(dtype=wp.float64),
+                              going: wp.array(dtype=wp.int32), guarded: int, also_p: int,
+                              coarse: wp.array(dtype=float), aggregate: wp.array(dtype=wp.int32),
+                              normal: wp.array(dtype=wp.vec3), z: wp.array(dtype=wp.vec3),
+                              p: wp.array(dtype=wp.vec3)):
+    """z += S P z_c (S the contact filter), and p = z when ``also_p`` (CG's start); when
+    ``guarded``, nothing where ``step_conjugate_gradients`` did nothing."""
+    j = wp.tid()
+    if guarded != 0 and (going[0] == 0 or scalars[CG_PAP] <= wp.float64(0.0)):
+        return
+    a = aggregate[j]
+    if a >= 0:
+        c = wp.vec3(coarse[3 * a + 0], coarse[3 * a + 1], coarse[3 * a + 2])
+        z[j] = z[j] + compute_filtered(c, normal[j])
+    if also_p != 0:
+        p[j] = z[j]
 
 
 @wp.kernel
