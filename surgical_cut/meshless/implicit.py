@@ -14,19 +14,19 @@ above 1 / dt lose their energy in a few steps (implicit Euler's numerical dampin
 the explicit solver keeps. The static state is the same (its right-hand side is the exact
 force).
 
-CG keeps its scalars on the device and stops when r.z falls to
-``CG_TOLERANCE``^2 of its start or ``CG_FLOOR``^2 of the gravity step's, whichever is
-larger, or after ``CG_ITERATIONS``. Captured in a graph, the loop is a conditional node: a
-frame is still one graph with no copy.
+CG keeps its scalars on the device and stops when r.z falls to ``CG_TOLERANCE``^2 of
+Jacobi's r.z at its start or to ``CG_FLOOR``^2 of the gravity step's, whichever is larger,
+or after ``CG_ITERATIONS``. Captured in a graph, the loop is a conditional node: a frame is
+still one graph with no copy. (Warp's ``warp.optim.linear.cg`` does the same on CUDA, but
+its tiled dot products take milliseconds each on the CPU.)
 
 The preconditioner is two-level and additive: Jacobi plus a coarse correction
 P A_c^-1 P^T r, P the rigid translations of aggregates of ``COARSE_SIDE``^3 phyxels (the
 fixed ones left out) and A_c = P^T A P, probed from A at the first step of each step length
 and kept (``bench/cg_preconditioners.py``: an operator of the first frame does as well as a
-fresh one after 85 frames of cutting). Jacobi resolves the stiff, local modes; the slow,
-global ones it leaves to the coarse space (the frames after the blade crosses a row of
-phyxels: a p95 of 87 iterations with Jacobi alone on the default scene). (Warp's ``warp.optim.linear.cg`` does the same on
-CUDA, but its tiled dot products take milliseconds each on the CPU.)
+fresh one after 85 frames of cutting). Jacobi resolves the stiff, local modes and leaves
+the slow, global ones, which the coarse space takes: in the frames after the blade crosses
+a row of phyxels, Jacobi alone took 87 iterations at the p95 of the default scene, 49 now.
 """
 
 from __future__ import annotations
