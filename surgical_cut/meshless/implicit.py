@@ -107,10 +107,11 @@ def coarse_aggregates(rest: np.ndarray, fixed: np.ndarray, spacing: float,
         if index.max() < most:
             break
         side *= 1.25
-    aggregate[free] = index.ravel()
-    order = np.argsort(aggregate[free], kind="stable")
+    index = index.ravel()
+    aggregate[free] = index
+    order = np.argsort(index, kind="stable")
     members = free[order].astype(np.int32)
-    start = np.searchsorted(aggregate[free][order], np.arange(index.max() + 2)).astype(np.int32)
+    start = np.searchsorted(index[order], np.arange(index.max() + 2)).astype(np.int32)
     return aggregate, start, members
 
 
@@ -208,7 +209,8 @@ class ImplicitSolver(Solver):
         self._dt = float(dt)
         self._elastic_forces(state_in, state_out, dt)
         self._tangents(state_in.x, state_out.plastic)
-        if self._coarse_dt != self._dt and not wp.get_device(d).is_capturing:
+        if self._coarse_size and self._coarse_dt != self._dt and \
+                not wp.get_device(d).is_capturing:
             self._probe_coarse()
         self._stiffness(state_in.v)
         wp.launch(compute_implicit_rhs, dim=m.count,
@@ -271,8 +273,6 @@ class ImplicitSolver(Solver):
         the host: a few hundred unknowns)."""
         m = self.model
         size = self._coarse_size
-        if size == 0:
-            return
         d = m.device
         columns = np.empty((size, size))
         for col in range(size):

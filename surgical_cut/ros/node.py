@@ -408,7 +408,6 @@ class SurgicalCutNode(Node):
         self._window_frames += 1
         self._window_missed += timings["frame"] > 1.0 / self.frame_rate
         self._record(timings)
-        self._record_output()
 
     def _record(self, timings: dict) -> None:
         """Stage timings [s] into the diagnostics' window and the run's summary."""
@@ -418,6 +417,7 @@ class SurgicalCutNode(Node):
                 self._run[stage].append(seconds)
 
     def _record_output(self) -> None:
+        """The output thread's timings of the surfaces sent since (diagnostics, shutdown)."""
         for encode, publish in self.output.take_timings():
             self._record({"encode": encode, "publish": publish})
 

@@ -128,7 +128,7 @@ class ReplayNode(Node):
     def _wait_for_answer(self, messages, stopped) -> None:
         """Until the node answered the last decodable pose of ``messages``, at most
         ``ACK_TIMEOUT_S``."""
-        last = next((s for s in map(self._stamp_ns, reversed([d for _, d in messages]))
+        last = next((s for s in (self._stamp_ns(d) for _, d in reversed(messages))
                      if s is not None), None)
         if last is not None:
             self.answers.wait_for(last, ACK_TIMEOUT_S, stopped)
