@@ -335,17 +335,13 @@ class Simulation:
 
     def _deform_surface(self) -> None:
         """Moves the surface with the phyxels: grid nodes by eq. 5, vertices from nodes."""
-        nodes = self.body.node_positions()
-        if self._coupling is not None and self._fresh_cuts and self.device == "cpu":
+        if self._coupling is None:
+            self._coupling = NodeCoupling(self.model, self.body.node_positions(),
+                                          self._cut_mesh, self.body.node_keys())
+        elif self._fresh_cuts:
             self._coupling = self._coupling.update(
-                self.body.node_keys(), nodes, self._cut_mesh,
+                self.body.node_keys(), self.body.node_positions(), self._cut_mesh,
                 cut_mesh(np.concatenate(self._fresh_cuts), self.device))
-        elif self._coupling is None or self._fresh_cuts:
-            # on a GPU the rebuild's kernels beat the update's host-side merge of the rows
-            # (H100, 100k phyxels: a surface stage of 6 against 23 ms); on the CPU the rebuild
-            # runs single-threaded and the merge wins (the circle, late: 10 against 42 ms)
-            self._coupling = NodeCoupling(self.model, nodes, self._cut_mesh,
-                                          self.body.node_keys())
         self._fresh_cuts = []
         node_u, node_grad = self._coupling.displacements(self.solver, self.substepper.state)
         vertices = self.body.deform(node_u, node_grad)

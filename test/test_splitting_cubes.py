@@ -277,13 +277,22 @@ def test_incremental_update_equals_a_full_extraction():
     np.testing.assert_allclose(ours.vertices, full.vertices, rtol=0, atol=1e-12)
     # the same triangles in the same order (a cell's triangles one run, cells sorted), and
     # the same counts of uses, kept up to date instead of recounted
-    for name in ("triangles", "tri_cell", "cut_faces", "keys", "nodes", "pinched",
-                 "vertex_uses", "node_uses"):
+    for name in ("triangles", "tri_cell", "cut_faces", "keys", "pinched", "vertex_uses"):
         np.testing.assert_array_equal(getattr(ours, name), getattr(full, name), err_msg=name)
+    # the same nodes in use; ours keep their places (the new appended, the unused kept)
+    used = ours.node_uses > 0
+    assert len(ours.nodes) > len(body._initial_surface.nodes)
+    np.testing.assert_array_equal(ours.nodes[:len(body._initial_surface.nodes)],
+                                  body._initial_surface.nodes)
+    order = np.argsort(ours.nodes[used])
+    np.testing.assert_array_equal(ours.nodes[used][order], full.nodes)
+    np.testing.assert_array_equal(ours.node_uses[used][order], full.node_uses)
+    np.testing.assert_array_equal(ours.nodes[ours.node_order], np.sort(ours.nodes))
 
-    def dependences(s):  # per vertex, its (node, weight) pairs in node order (the corner
-        order = np.argsort(s.dependence, axis=1)  # slots follow the cell that computed it)
-        return (np.take_along_axis(s.dependence, order, 1),
+    def dependences(s):  # per vertex, its (node key, weight) pairs in key order (the corner
+        keys = np.where(s.dependence >= 0, s.nodes[s.dependence], -1)  # slots follow the
+        order = np.argsort(keys, axis=1)  # cell that computed it)
+        return (np.take_along_axis(keys, order, 1),
                 np.take_along_axis(s.weights, order, 1))
 
     (our_nodes, our_weights), (full_nodes, full_weights) = dependences(ours), dependences(full)

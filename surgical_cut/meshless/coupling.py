@@ -26,7 +26,7 @@ class NodeCoupling:
         cuts: BVH of every cut triangle so far (rest space), or None: a point follows only
             the phyxels it sees past them (§7; a point that would see none keeps them all
             and is counted in ``blind``).
-        keys: (P,) int64 sorted, a name per point (grid node keys), for ``update``.
+        keys: (P,) int64, a name per point (grid node keys), for ``update``.
 
     Attributes: ``weights`` (E,) float per point-phyxel pair, on the device: the kernel
     weight, 0 where a cut hides the phyxel from the point; ``offsets`` (P+1,) and
@@ -81,42 +81,47 @@ class NodeCoupling:
     def update(self, keys: np.ndarray, points: np.ndarray, cuts: wp.Mesh,
                new_cuts: wp.Mesh) -> "NodeCoupling":
         """The coupling after a cut, equal to ``NodeCoupling(model, points, cuts, keys)``
-        at a fraction of its cost: a point kept from this coupling (same key) keeps its row
-        and has it hidden by ``new_cuts`` (this cut's triangles) only, as a cut only ever
-        hides more; a new point gets a row of its own against ``cuts`` (all so far).
+        at a fraction of its cost: the points begin with this coupling's (a cut appends the
+        nodes it needs, ``SplittingCubes.node_keys``), which keep their rows, hidden by
+        ``new_cuts`` (this cut's triangles) only, as a cut only ever hides more; each new
+        point gets a row of its own against ``cuts`` (all so far). The rows are joined on the
+        device.
 
         Args:
-            keys: (P,) int64 sorted, the points' names; ``points`` [m] (P, 3) their rest
-                positions; ``cuts``, ``new_cuts``: BVHs of all cut triangles and of the new.
+            keys: (P,) int64, the points' names, this coupling's first; ``points`` [m]
+                (P, 3) their rest positions; ``cuts``, ``new_cuts``: BVHs of all cut
+                triangles and of the new.
+
+        Raises:
+            ValueError: ``keys`` does not begin with this coupling's keys.
         """
         keys = np.asarray(keys)
-        pos = np.clip(np.searchsorted(self.keys, keys), 0, max(len(self.keys) - 1, 0))
-        kept = (self.keys[pos] == keys) if len(self.keys) else np.zeros(len(keys), bool)
+        n = self.count
+        if len(keys) < n or not np.array_equal(keys[:n], self.keys):
+            raise ValueError("the points of an update must begin with the coupling's own")
         pts = np.asarray(points, np.float64).reshape(-1, 3)
-        fresh = NodeCoupling(self.model, pts[~kept], cuts, keys[~kept])
-        # one pool of rows: this coupling's, then the fresh ones; each point takes its own
-        old = self.offsets.numpy()
-        both = np.concatenate([old[:-1], fresh.offsets.numpy() + old[-1]])
-        start, count = both[:-1], np.diff(both)
-        row = np.where(kept, pos, len(self.keys) + np.cumsum(~kept) - 1)
-        lengths = count[row]
-        out = np.zeros(len(keys) + 1, np.int64)
-        np.cumsum(lengths, out=out[1:])
-        take = np.repeat(start[row] - out[:-1], lengths) + np.arange(out[-1])
-
+        fresh = NodeCoupling(self.model, pts[n:], cuts, keys[n:])
         d = self.model.device
+        pairs, fresh_pairs = int(self.offsets.numpy()[-1]), int(fresh.offsets.numpy()[-1])
+        offsets = np.concatenate([self.offsets.numpy(), fresh.offsets.numpy()[1:] + pairs])
 
-        def pooled(name: str, dtype) -> wp.array:
-            values = np.concatenate([getattr(self, name).numpy(), getattr(fresh, name).numpy()])
-            return wp.array(values[take], dtype=dtype, device=d)
+        def joined(a: wp.array, b: wp.array, count_a: int, count_b: int,
+                   least: int = 0) -> wp.array:
+            out = wp.zeros(max(count_a + count_b, least), dtype=a.dtype, device=d)
+            if count_a:
+                wp.copy(out, a, count=count_a)
+            if count_b:
+                wp.copy(out, b, dest_offset=count_a, count=count_b)
+            return out
 
-        blind = np.concatenate([self._blind.numpy(), fresh._blind.numpy()])[row]
         merged = NodeCoupling.__new__(NodeCoupling)
-        merged._set_rows(self.model, keys, wp.array(pts, dtype=wp.vec3, device=d),
-                         wp.array(out.astype(np.int32), dtype=wp.int32, device=d),
-                         pooled("phyxels", wp.int32), pooled("raw", float),
-                         pooled("weights", float),
-                         wp.array(blind.astype(np.int32), dtype=wp.int32, device=d))
+        merged._set_rows(self.model, keys,
+                         joined(self.points, fresh.points, n, fresh.count),
+                         wp.array(offsets, dtype=wp.int32, device=d),
+                         # pair arrays hold one entry of padding when empty
+                         *(joined(getattr(self, name), getattr(fresh, name), pairs, fresh_pairs,
+                                  1) for name in ("phyxels", "raw", "weights")),
+                         joined(self._blind, fresh._blind, n, fresh.count))
         merged._hide(new_cuts)
         return merged
 

@@ -69,6 +69,7 @@ class SplittingCubes:
                               support_winding_number=True)
         self._insert_shape()
         self._initial = self.grid.copy()
+        self._node_positions = np.zeros((0, 3))
         self._initial_surface = assemble(extract_surface(self.grid, alpha, device))
         self._set_surface(self._initial_surface)
 
@@ -140,7 +141,7 @@ class SplittingCubes:
                 cells = cells_around_edges(self.grid, new_low, new_axes)
                 self._set_surface(replace_cells(
                     self._surface, extract_cells(self.grid, cells, self.alpha, self.device),
-                    cells))
+                    cells), extends=True)
         stats.cells = self._surface.cells
         stats.nonmanifold_centres = self._surface.nonmanifold_centres
         return stats
@@ -190,7 +191,13 @@ class SplittingCubes:
 
     # -- the surface -------------------------------------------------------------------------
 
-    def _set_surface(self, surface: Surface) -> None:
+    def _set_surface(self, surface: Surface, extends: bool = False) -> None:
+        """Makes ``surface`` current; ``extends``: its nodes begin with the current
+        surface's (``replace_cells`` appends), whose positions are kept."""
+        known = len(self._node_positions) if extends else 0
+        self._node_positions = np.concatenate([self._node_positions[:known],
+                                               self.grid.position(surface.nodes[known:])])
+        self._node_positions.flags.writeable = False
         self._surface = surface
         self._deformed = surface.vertices.astype(np.float32)
         # what deform() reads each frame, on the device once per surface
@@ -198,7 +205,7 @@ class SplittingCubes:
         self._on_device = (wp.array(surface.vertices, dtype=wp.vec3, device=d),
                            wp.array(surface.dependence, dtype=wp.int32, device=d),
                            wp.array(surface.weights, dtype=float, device=d),
-                           wp.array(self.grid.position(surface.nodes), dtype=wp.vec3, device=d))
+                           wp.array(self._node_positions, dtype=wp.vec3, device=d))
         self._moved = wp.zeros(len(surface.vertices), dtype=wp.vec3, device=d)
 
     @property
@@ -210,11 +217,12 @@ class SplittingCubes:
         return self._deformed, self._surface.triangles
 
     def node_positions(self) -> np.ndarray:
-        """Rest positions [m] (D, 3) of the grid nodes the surface depends on."""
-        return self.grid.position(self._surface.nodes)
+        """Rest positions [m] (D, 3) of the grid nodes the surface depends on (read-only)."""
+        return self._node_positions
 
     def node_keys(self) -> np.ndarray:
-        """Grid keys (D,) int64, sorted, of the nodes of ``node_positions``."""
+        """Grid keys (D,) int64 of the nodes of ``node_positions``. A cut keeps them and
+        appends those it needs: a node nothing follows any more keeps its place."""
         return self._surface.nodes
 
     def deform(self, node_u, node_grad=None) -> np.ndarray:

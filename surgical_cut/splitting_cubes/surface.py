@@ -30,14 +30,17 @@ class Surface:
 
     ``vertices`` [m] (V, 3) float64; ``triangles`` (T, 3) int32, oriented outwards;
     ``dependence`` (V, 8) int32 indices into ``nodes`` (-1 padding): the grid nodes each
-    vertex follows; ``weights`` (V, 8) float32; ``nodes`` (D,) int64 grid keys;
+    vertex follows; ``weights`` (V, 8) float32; ``nodes`` (D,) int64 grid keys, in the order
+    they were first needed (``replace_cells`` appends; a node no vertex follows any more keeps
+    its place, with no uses, so that no index into ``nodes`` changes);
     ``cut_faces`` (T,) bool: triangles of cut walls (the rest is the initial surface);
     ``cells`` active cells; ``nonmanifold_centres`` centre vertices that are not disks
     (Fig. 4, bottom right: the mesh stays closed, but such a vertex is pinched).
     What ``replace_cells`` needs to update it: ``tri_cell`` (T,) each triangle's cell key,
     sorted (the triangles of a cell are one run); ``keys`` (V,) sorted global vertex keys;
-    ``pinched`` (V,) bool; ``vertex_uses`` (V,) int32 the triangle corners at each vertex and
-    ``node_uses`` (D,) int32 the dependences on each node.
+    ``pinched`` (V,) bool; ``vertex_uses`` (V,) int32 the triangle corners at each vertex,
+    ``node_uses`` (D,) int32 the dependences on each node and ``node_order`` (D,) int32 the
+    indices of ``nodes`` in the order of their keys (a look-up by key).
     """
 
     vertices: np.ndarray
@@ -53,6 +56,7 @@ class Surface:
     pinched: np.ndarray
     vertex_uses: np.ndarray
     node_uses: np.ndarray
+    node_order: np.ndarray
 
 
 @dataclass
@@ -258,23 +262,25 @@ def replace_cells(old: Surface, new: CellPatches, cells: np.ndarray) -> Surface:
                                at_new)
     merged_uses[at_new[redone]] += vertex_uses[redo[redone]]
 
-    # grid nodes: those the surviving vertices depend on
+    # grid nodes: they keep their indices, so that no dependence is renumbered; the new
+    # ones are appended
     node_uses = old.node_uses.copy()
     gone = old.dependence[removed].ravel()
     np.subtract.at(node_uses, gone[gone >= 0], 1)
-    new_nodes = np.unique(new.dep_nodes[new.dep_nodes >= 0])
-    known_at, known = _find(old.nodes, new_nodes)
-    alive = node_uses > 0
-    alive[known_at[known]] = True
-    nodes, node_at_old, node_at_new = _merge_sorted(old.nodes[alive], new_nodes[~known])
-    node_map = np.full(len(old.nodes) + 1, -1, np.int32)  # the last entry maps padding
-    node_map[:-1][alive] = node_at_old
-    new_dependence = np.where(new.dep_nodes >= 0, np.searchsorted(nodes, new.dep_nodes),
+    wanted = np.unique(new.dep_nodes[new.dep_nodes >= 0])
+    by_key = old.nodes[old.node_order]
+    _, known = _find(by_key, wanted)
+    added = wanted[~known]
+    nodes = np.concatenate([old.nodes, added])
+    by_key, at_known, at_added = _merge_sorted(by_key, added)
+    node_order = np.empty(len(nodes), np.int32)
+    node_order[at_known] = old.node_order
+    node_order[at_added] = np.arange(len(old.nodes), len(nodes), dtype=np.int32)
+    new_dependence = np.where(new.dep_nodes >= 0,
+                              node_order[np.searchsorted(by_key, new.dep_nodes)],
                               -1).astype(np.int32)
-    dependence = _merged_rows(np.take(node_map, old.dependence), kept, at_old, new_dependence,
-                              at_new)
-    node_uses = _merged_rows(node_uses, np.flatnonzero(alive), node_at_old,
-                             np.zeros(len(node_at_new), np.int32), node_at_new)
+    dependence = _merged_rows(old.dependence, kept, at_old, new_dependence, at_new)
+    node_uses = np.concatenate([node_uses, np.zeros(len(added), np.int32)])
     node_uses += _uses(new_dependence, len(nodes))
 
     # active cells: those of ``cells`` had all their triangles replaced
@@ -285,7 +291,7 @@ def replace_cells(old: Surface, new: CellPatches, cells: np.ndarray) -> Surface:
                    nodes, _spliced(old.cut_faces, lo, hi, new.tri_cut, new_lo, new_hi), active,
                    int(np.count_nonzero(pinched)),
                    _spliced(old.tri_cell, lo, hi, new.tri_cell, new_lo, new_hi), keys, pinched,
-                   merged_uses, node_uses)
+                   merged_uses, node_uses, node_order)
 
 
 def assemble(patches: CellPatches) -> Surface:
@@ -298,7 +304,8 @@ def assemble(patches: CellPatches) -> Surface:
     dependence[member] = inverse
     return Surface(p.positions, triangles, dependence, p.weights, nodes, p.tri_cut,
                    len(np.unique(p.tri_cell)), int(p.pinched.sum()), p.tri_cell, p.keys,
-                   p.pinched, _uses(triangles, len(p.keys)), _uses(dependence, len(nodes)))
+                   p.pinched, _uses(triangles, len(p.keys)), _uses(dependence, len(nodes)),
+                   np.arange(len(nodes), dtype=np.int32))
 
 
 def _vertex_keys(cells: np.ndarray, grid: SparseGrid) -> np.ndarray:
