@@ -219,23 +219,45 @@ def _spliced(old: np.ndarray, lo: np.ndarray, hi: np.ndarray, new: np.ndarray,
     return np.concatenate(parts)
 
 
-def _merged_rows(old: np.ndarray, kept: np.ndarray, at_old: np.ndarray, new: np.ndarray,
-                 at_new: np.ndarray) -> np.ndarray:
-    """The rows ``kept`` of ``old`` at ``at_old`` and ``new`` at ``at_new``."""
-    out = np.empty((len(at_old) + len(at_new),) + old.shape[1:], old.dtype)
-    out[at_old] = np.take(old, kept, axis=0)
-    out[at_new] = new
-    return out
+def _runs(source: np.ndarray, target: np.ndarray) -> list[tuple[int, int, int]]:
+    """(source start, target start, length) of the runs in which increasing ``source`` and
+    ``target`` indices both step by one."""
+    if len(source) == 0:
+        return []
+    starts = np.flatnonzero((np.diff(source) != 1) | (np.diff(target) != 1)) + 1
+    lengths = np.diff(np.concatenate([[0], starts, [len(source)]]))
+    starts = np.concatenate([[0], starts])
+    return list(zip(source[starts].tolist(), target[starts].tolist(), lengths.tolist()))
+
+
+class _Interleaved:
+    """Rows ``kept`` of an old array at ``at_old`` and a new array's rows at ``at_new``
+    (all increasing), copied as slices: a cut changes a few hundred runs of vertices, so a
+    row array costs a copy, not a gather."""
+
+    def __init__(self, kept: np.ndarray, at_old: np.ndarray, at_new: np.ndarray):
+        self.size = len(at_old) + len(at_new)
+        self._old = _runs(kept, at_old)
+        self._new = _runs(np.arange(len(at_new)), at_new)
+
+    def rows(self, old: np.ndarray, new: np.ndarray) -> np.ndarray:
+        out = np.empty((self.size,) + old.shape[1:], old.dtype)
+        for runs, source in ((self._old, old), (self._new, new)):
+            for a, b, n in runs:
+                out[b:b + n] = source[a:a + n]
+        return out
 
 
 def replace_cells(old: Surface, new: CellPatches, cells: np.ndarray) -> Surface:
     """``old`` with the triangles of ``cells`` replaced by ``new`` (those cells
     re-extracted). Vertices that ``new`` recomputed take its values; vertices and nodes no
-    triangle uses any more are dropped. The result is what ``assemble`` gives for the same
-    cells, triangles in the same order, at the cost of copies and a gather of the indices
-    into renumbered vertices and nodes: a cell's triangles are one run (``tri_cell``
-    sorted), and the uses of vertices and nodes are counted, not searched for (460k
-    triangles on the 2-core CPU: 38 ms, where boolean passes over all of them took 67)."""
+    triangle uses any more are dropped; nodes keep their places (new ones are appended,
+    unused ones kept). The result is what ``assemble`` gives for the same cells, triangles
+    in the same order (the nodes in use the same), at the cost of copies and a gather of the
+    triangles' indices into renumbered vertices: a cell's triangles are one run (``tri_cell``
+    sorted), vertex rows are copied in runs, and the uses of vertices and nodes are counted,
+    not searched for (460k triangles on the 2-core CPU: 12 ms, where renumbered nodes and
+    gathers of every row took 25, and boolean passes over all of them 67)."""
     cells = np.unique(cells)
     lo = np.searchsorted(old.tri_cell, cells, "left")
     hi = np.searchsorted(old.tri_cell, cells, "right")
@@ -258,8 +280,8 @@ def replace_cells(old: Surface, new: CellPatches, cells: np.ndarray) -> Surface:
     new_triangles = np.searchsorted(keys, new.tri_keys).astype(np.int32)
     triangles = _spliced(np.take(old_to_merged, old.triangles), lo, hi, new_triangles, new_lo,
                          new_hi)
-    merged_uses = _merged_rows(vertex_uses, kept, at_old, _uses(new_triangles, len(keys))[at_new],
-                               at_new)
+    merged = _Interleaved(kept, at_old, at_new)
+    merged_uses = merged.rows(vertex_uses, _uses(new_triangles, len(keys))[at_new])
     merged_uses[at_new[redone]] += vertex_uses[redo[redone]]
 
     # grid nodes: they keep their indices, so that no dependence is renumbered; the new
@@ -279,15 +301,15 @@ def replace_cells(old: Surface, new: CellPatches, cells: np.ndarray) -> Surface:
     new_dependence = np.where(new.dep_nodes >= 0,
                               node_order[np.searchsorted(by_key, new.dep_nodes)],
                               -1).astype(np.int32)
-    dependence = _merged_rows(old.dependence, kept, at_old, new_dependence, at_new)
+    dependence = merged.rows(old.dependence, new_dependence)
     node_uses = np.concatenate([node_uses, np.zeros(len(added), np.int32)])
     node_uses += _uses(new_dependence, len(nodes))
 
     # active cells: those of ``cells`` had all their triangles replaced
     active = old.cells - int((hi > lo).sum()) + int((new_hi > new_lo).sum())
-    pinched = _merged_rows(old.pinched, kept, at_old, new.pinched, at_new)
-    return Surface(_merged_rows(old.vertices, kept, at_old, new.positions, at_new), triangles,
-                   dependence, _merged_rows(old.weights, kept, at_old, new.weights, at_new),
+    pinched = merged.rows(old.pinched, new.pinched)
+    return Surface(merged.rows(old.vertices, new.positions), triangles,
+                   dependence, merged.rows(old.weights, new.weights),
                    nodes, _spliced(old.cut_faces, lo, hi, new.tri_cut, new_lo, new_hi), active,
                    int(np.count_nonzero(pinched)),
                    _spliced(old.tri_cell, lo, hi, new.tri_cell, new_lo, new_hi), keys, pinched,
