@@ -138,9 +138,11 @@ def main() -> int:
         f"Goal: p99 below two frame periods ({2 * period:.1f} ms). "
         + (f"Met ({np.percentile(surface_ms, 99):.1f} ms)." if
            np.percentile(surface_ms, 99) < 2 * period else
-           f"**Missed by {np.percentile(surface_ms, 99) / (2 * period):.1f}x**: the frame itself "
-           f"takes longer than a period (median {stages['stages']['frame']['median_ms']:.0f} ms "
-           "below), so a pose waits up to a frame in the queue and a frame to be simulated."),
+           f"**Missed by {np.percentile(surface_ms, 99) / (2 * period):.1f}x**: a pose waits "
+           "for the next frame (up to a period), is simulated (the frame's p95: "
+           f"{stages['stages']['frame']['p95_ms']:.0f} ms below; its median counts the frames "
+           "asleep after the tool stopped), then encoded, published and delivered over DDS, "
+           "with the node, the fake tool at 1 kHz and this listener sharing the cores."),
         "",
         "Where a frame's time goes (the node's own timings of the same run; `poses` is the "
         "pose callback's work of the frame, `cut` to `surface` the simulation step):",
