@@ -202,7 +202,7 @@ class SplittingCubes:
         self._deformed = surface.vertices.astype(np.float32)
         # what deform() reads each frame, on the device once per surface
         d = self.device
-        self._on_device = (wp.array(surface.vertices, dtype=wp.vec3, device=d),
+        self._on_device = (wp.array(self._deformed, dtype=wp.vec3, device=d),
                            wp.array(surface.dependence, dtype=wp.int32, device=d),
                            wp.array(surface.weights, dtype=float, device=d),
                            wp.array(self._node_positions, dtype=wp.vec3, device=d))
