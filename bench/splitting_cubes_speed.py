@@ -29,6 +29,11 @@ from surgical_cut.splitting_cubes.body import SplittingCubes
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 SIZE = np.array([0.06, 0.04, 0.02])
 CELLS_ACROSS = (16, 32, 64, 128)
+#: cells [m] of the incremental cuts: the default scene's, and one of a surface the size of
+#: the scaling chart's 100k-phyxel block (cell = spacing / 2) where the update of the whole
+#: surface after a cut shows
+CUT_CELLS = (0.002, SIZE[0] / 128)
+SWEEPS = 90
 
 
 def _median(fn, repeats):
@@ -57,7 +62,7 @@ def _marching_cubes_s(body: SplittingCubes, device: str, repeats: int) -> tuple[
     return _median(lambda: mc.surface(field, 0.0), repeats), int(mc.indices.shape[0] // 3)
 
 
-def _blade_sweeps(n: int, cell: float) -> list[np.ndarray]:
+def _blade_sweeps(n: int) -> list[np.ndarray]:
     step = 0.02 / 60
     y = -0.025 + step * np.arange(n + 1)
     top, bottom = 0.0101, 0.0001
@@ -66,6 +71,29 @@ def _blade_sweeps(n: int, cell: float) -> list[np.ndarray]:
         p = np.array([[0.0007, a, bottom], [0.0007, b, bottom], [0.0007, b, top], [0.0007, a, top]])
         sweeps.append(np.array([[p[0], p[1], p[2]], [p[0], p[2], p[3]]]))
     return sweeps
+
+
+def _incremental(cell: float, device: str) -> dict:
+    """Times the blade sweeps, one ``cut`` each, into the block at ``cell`` [m]."""
+    v, t = box_surface(SIZE, cell / 4)
+    body = SplittingCubes(v, t, cell, device=device)
+    per_cut, new_edges, touched = [], [], 0
+    for sweep in _blade_sweeps(SWEEPS):
+        t0 = time.perf_counter()
+        stats = body.cut(sweep)
+        wp.synchronize()
+        per_cut.append(time.perf_counter() - t0)
+        new_edges.append(stats.new_edges)
+        touched += 4 * stats.new_edges
+    cutting = [s for s, n in zip(per_cut, new_edges) if n]
+    cuts = {"cell": cell, "cuts": len(per_cut), "median_ms": statistics.median(per_cut) * 1e3,
+            "cutting_median_ms": statistics.median(cutting) * 1e3 if cutting else 0.0,
+            "cutting": len(cutting),
+            "max_ms": max(per_cut) * 1e3, "touched": touched,
+            "cells_per_s": touched / sum(per_cut), "triangles": len(body.surface()[1])}
+    print(f"incremental at {cell * 1e3:.2f} mm: {cuts['median_ms']:.2f} ms per cut (median), "
+          f"{cuts['cutting_median_ms']:.2f} ms when it cuts new edges", flush=True)
+    return cuts
 
 
 def run(device: str) -> dict:
@@ -84,25 +112,7 @@ def run(device: str) -> dict:
         print(f"{across:4d} cells across: ours {ours * 1e3:9.2f} ms, marching cubes "
               f"{mc_s * 1e3:8.3f} ms", flush=True)
 
-    cell = 0.002
-    v, t = box_surface(SIZE, cell / 4)
-    body = SplittingCubes(v, t, cell, device=device)
-    per_cut, new_edges, touched = [], [], 0
-    for sweep in _blade_sweeps(90, cell):
-        t0 = time.perf_counter()
-        stats = body.cut(sweep)
-        wp.synchronize()
-        per_cut.append(time.perf_counter() - t0)
-        new_edges.append(stats.new_edges)
-        touched += 4 * stats.new_edges
-    cutting = [s for s, n in zip(per_cut, new_edges) if n]
-    cuts = {"cuts": len(per_cut), "median_ms": statistics.median(per_cut) * 1e3,
-            "cutting_median_ms": statistics.median(cutting) * 1e3 if cutting else 0.0,
-            "cutting": len(cutting),
-            "max_ms": max(per_cut) * 1e3, "touched": touched,
-            "cells_per_s": touched / sum(per_cut), "triangles": len(body.surface()[1])}
-    print(f"incremental: {cuts['median_ms']:.2f} ms per cut (median), "
-          f"{cuts['cells_per_s']:.0f} cells touched per second", flush=True)
+    cuts = [_incremental(cell, device) for cell in CUT_CELLS]
     return {"initial": rows, "cuts": cuts}
 
 
@@ -124,23 +134,29 @@ def write(result: dict, device: str, machine: str) -> Path:
         lines.append(f"| {r['cells_across']} | {r['nodes']:,} | {r['stored']:,} | "
                      f"{r['triangles']:,} | {r['ours_s'] * 1e3:.2f} | {r['mc_s'] * 1e3:.3f} | "
                      f"{r['mc_triangles']:,} | {r['ours_s'] / r['mc_s']:.0f}x |")
-    c = result["cuts"]
     lines += [
         "",
         "Ours includes what marching cubes is given: the inside labels of every grid node "
         "(winding numbers) and the edge crossings (ray casts), then the table look-up, vertex "
         "placement and welding; marching cubes gets the sampled signed distance.",
         "",
-        "## Incremental cuts (default block, 2 mm cells)",
+        f"## Incremental cuts ({SWEEPS} blade sweeps of one frame each)",
         "",
-        f"{c['cuts']} blade sweeps of one frame each: median {c['median_ms']:.2f} ms per cut "
-        f"(max {c['max_ms']:.2f} ms); the {c['cutting']} that cut new grid edges: median "
-        f"{c['cutting_median_ms']:.2f} ms; {c['touched']:,} cells touched, "
-        f"{c['cells_per_s']:,.0f} cells touched per second; {c['triangles']:,} triangles after.",
+        "| cell [mm] | triangles after | median per sweep [ms] | max [ms] | sweeps that cut new "
+        "grid edges | their median [ms] | cells touched | cells touched per second |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for c in result["cuts"]:
+        lines.append(f"| {c['cell'] * 1e3:.2f} | {c['triangles']:,} | {c['median_ms']:.2f} | "
+                     f"{c['max_ms']:.2f} | {c['cutting']} | {c['cutting_median_ms']:.2f} | "
+                     f"{c['touched']:,} | {c['cells_per_s']:,.0f} |")
+    lines += [
+        "",
         "A cut re-triangulates only the cells around its new cut edges (§6.3), on the host "
-        "(numpy); re-indexing the whole surface after it still follows the surface size. "
-        "Sweeps that cut no new grid edge (most of them: the blade advances 1/3 mm a frame "
-        "through 2 mm cells) cost only the ray casts.",
+        "(numpy); the update of the assembled surface after it (a splice of the triangles, the "
+        "vertex rows copied in runs, the triangles' indices renumbered) and its upload to the "
+        "device still follow the surface size. Sweeps that cut no new grid edge cost only the "
+        "ray casts.",
     ]
     path.write_text("\n".join(lines) + "\n")
     return path
