@@ -316,7 +316,7 @@ class Simulation:
 
     def _weaken_bonds(self, rest: np.ndarray, stats: FrameStats) -> None:
         """The occlusion and model stages of rest-space cut triangles (K, 3, 3) [m]: disks,
-        refitted rows, pieces; the surface's node kernels are rebuilt past the cuts."""
+        refitted rows, pieces; the surface's node kernels are updated past the cuts."""
         t0 = time.perf_counter()
         # the splitting cubes' perturbation, larger: a cut through a row of phyxels (a
         # lattice plane) leaves each of them on one definite side, the side its nodes are on
@@ -330,7 +330,9 @@ class Simulation:
             t0 = time.perf_counter()
             self.model.update_mls(self.occlusion.changed)
             self.solver.refresh()
-            stats.pieces = self.solver.pieces.update()
+            # a bond weakened splits nothing: only one brought to 0 can cut a piece off
+            stats.pieces = self.solver.pieces.update() if stats.occlusion.newly_severed \
+                else self.solver.pieces.stats
             stats.timings["model"] = time.perf_counter() - t0
 
     def _deform_surface(self) -> None:

@@ -290,3 +290,30 @@ def test_the_surface_coupling_updated_cut_by_cut_equals_one_built_at_once(sim):
     assert np.array_equal(got.weights.numpy(), want.weights.numpy())
     assert (got.weights.numpy() == 0).sum() > 100  # the cut hid pairs from nodes
     assert got.blind == want.blind and got.alone == want.alone
+
+
+def test_pieces_are_relabelled_only_in_frames_that_sever_a_bond(sim, monkeypatch):
+    """A bond weakened cannot split a piece: frames whose cut only weakens bonds skip the
+    labelling and report the pieces as they were."""
+    from surgical_cut.trajectories import make_trajectory
+
+    sim.reset()
+    labelled = []
+    update = sim.solver.pieces.update
+    monkeypatch.setattr(sim.solver.pieces, "update", lambda: labelled.append(1) or update())
+    traj = make_trajectory("incision", sim.scene.bounds, speed=0.05)
+    t, frames = 0.0, []
+    while t < 0.6 * traj.duration:
+        for s in np.arange(t, t + 1 / 60, 1 / 1000):
+            p, q = traj.pose(s)
+            sim.push_tool_pose(s, p[0], q[0])
+        before = len(labelled)
+        stats = sim.step(1 / 60)
+        t += 1 / 60
+        if stats.occlusion is not None and stats.occlusion.rows:
+            frames.append((stats.occlusion.newly_severed, len(labelled) - before))
+            assert stats.pieces == sim.solver.pieces.stats
+    severing = [n for severed, n in frames if severed]
+    weakening = [n for severed, n in frames if not severed]
+    assert severing and weakening
+    assert all(n == 1 for n in severing) and not any(weakening)

@@ -59,13 +59,15 @@ def obscured_samples(mesh: wp.Mesh, pa: np.ndarray, pb: np.ndarray, samples: int
 class OcclusionStats:
     """One ``update``: ``pairs`` edge slots whose disks were tested, ``new_masks`` masks made
     for pairs touched the first time, ``masks`` in use after it, ``rows`` phyxel rows whose
-    weights changed, ``severed`` edge slots at weight 0 after it (all cuts so far)."""
+    weights changed, ``severed`` edge slots at weight 0 after it (all cuts so far),
+    ``newly_severed`` of them brought to 0 by this update."""
 
     pairs: int = 0
     new_masks: int = 0
     masks: int = 0
     rows: int = 0
     severed: int = 0
+    newly_severed: int = 0
 
 
 class OcclusionDisks:
@@ -145,7 +147,7 @@ class OcclusionDisks:
                       outputs=[m.pair_weights, self.changed, self._counts], device=d)
             rows, severed = (int(v) for v in self._counts.numpy()[2:])
             self.severed += severed
-            stats.rows, stats.severed = rows, self.severed
+            stats.rows, stats.severed, stats.newly_severed = rows, self.severed, severed
         return stats
 
     def _masks_before(self) -> np.ndarray:
