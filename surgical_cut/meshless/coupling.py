@@ -46,23 +46,23 @@ class NodeCoupling:
             wp.launch(compute_node_weights, dim=len(pts),
                       inputs=[at, model.rest, hood.radii, hood.offsets, hood.indices],
                       outputs=[raw], device=d)
+        host_offsets = np.zeros(len(pts) + 1, np.int32)
+        np.cumsum(hood.counts, out=host_offsets[1:])
         self._set_rows(model, np.arange(len(pts), dtype=np.int64) if keys is None
-                       else np.asarray(keys), at, hood.offsets, hood.indices, raw,
-                       wp.clone(raw), wp.zeros(len(pts), dtype=wp.int32, device=d))
+                       else np.asarray(keys), at, hood.offsets, host_offsets, hood.indices,
+                       raw, wp.clone(raw), wp.zeros(len(pts), dtype=wp.int32, device=d))
         if cuts is not None:
             self._hide(cuts)
 
     def _set_rows(self, model: Model, keys: np.ndarray, points: wp.array, offsets: wp.array,
-                  phyxels: wp.array, raw: wp.array, weights: wp.array,
-                  blind: wp.array) -> None:
-        """This coupling from its rows (device arrays): ``raw`` the kernel weights before
-        any cut hid a pair, ``blind`` (P,) 1 for a point that sees no phyxel past the cuts
-        and keeps them all."""
+                  host_offsets: np.ndarray, phyxels: wp.array, raw: wp.array,
+                  weights: wp.array, blind: wp.array) -> None:
+        """This coupling from its rows (device arrays, and ``offsets`` on the host too):
+        ``raw`` the kernel weights before any cut hid a pair, ``blind`` (P,) 1 for a point
+        that sees no phyxel past the cuts and keeps them all."""
         self.model, self.keys, self.points, self.count = model, keys, points, len(points)
         self.offsets, self.phyxels, self.raw, self.weights = offsets, phyxels, raw, weights
-        self._blind = blind
-        self.alone = int((np.diff(offsets.numpy()) == 0).sum())
-        self.blind = int(blind.numpy().sum())
+        self._host_offsets, self._blind = host_offsets, blind
         d = model.device
         self.u = wp.zeros(self.count, dtype=wp.vec3, device=d)
         self.grad = wp.zeros(self.count, dtype=wp.mat33, device=d)
@@ -76,7 +76,17 @@ class NodeCoupling:
                       inputs=[cuts.id, self.points, m.rest, self.offsets, self.phyxels,
                               self.raw],
                       outputs=[self.weights, self._blind], device=m.device)
-            self.blind = int(self._blind.numpy().sum())
+
+    # counted when asked: updating the coupling reads nothing back from the device
+    @property
+    def alone(self) -> int:
+        """Points with no phyxel in their kernel."""
+        return int((np.diff(self._host_offsets) == 0).sum())
+
+    @property
+    def blind(self) -> int:
+        """Points that see no phyxel past the cuts (they keep them all, unhidden)."""
+        return int(self._blind.numpy().sum())
 
     def update(self, keys: np.ndarray, points: np.ndarray, cuts: wp.Mesh,
                new_cuts: wp.Mesh) -> "NodeCoupling":
@@ -102,8 +112,8 @@ class NodeCoupling:
         pts = np.asarray(points, np.float64).reshape(-1, 3)
         fresh = NodeCoupling(self.model, pts[n:], cuts, keys[n:])
         d = self.model.device
-        pairs, fresh_pairs = int(self.offsets.numpy()[-1]), int(fresh.offsets.numpy()[-1])
-        offsets = np.concatenate([self.offsets.numpy(), fresh.offsets.numpy()[1:] + pairs])
+        pairs, fresh_pairs = int(self._host_offsets[-1]), int(fresh._host_offsets[-1])
+        offsets = np.concatenate([self._host_offsets, fresh._host_offsets[1:] + pairs])
 
         def joined(a: wp.array, b: wp.array, count_a: int, count_b: int,
                    least: int = 0) -> wp.array:
@@ -117,7 +127,7 @@ class NodeCoupling:
         merged = NodeCoupling.__new__(NodeCoupling)
         merged._set_rows(self.model, keys,
                          joined(self.points, fresh.points, n, fresh.count),
-                         wp.array(offsets, dtype=wp.int32, device=d),
+                         wp.array(offsets, dtype=wp.int32, device=d), offsets,
                          # pair arrays hold one entry of padding when empty
                          *(joined(getattr(self, name), getattr(fresh, name), pairs, fresh_pairs,
                                   1) for name in ("phyxels", "raw", "weights")),
