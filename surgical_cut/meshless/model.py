@@ -140,10 +140,11 @@ class Model:
     ``rev_edge`` in the same layout. ``edge_count`` real edges, ``edge_slots`` S >= it.
     Material: ``lam_stvk``, ``mu``, ``kv``, ``ks`` [Pa] and the plasticity numbers.
 
-    Counts (host): ``linear_fallback`` phyxels whose gradient is the linear fit of eq. 4 (too
-    few neighbours for the quadratic one), ``regularised`` those whose A_i was not of full rank
-    either (pseudo-inverse), ``few_neighbours`` those with 3 or fewer neighbours,
-    ``softened`` those whose elastic volume is below their volume.
+    Counts: ``linear_fallback`` phyxels whose gradient is the linear fit of eq. 4 (too few
+    neighbours for the quadratic one), ``regularised`` those whose A_i was not of full rank
+    either (pseudo-inverse), ``softened`` those whose elastic volume is below their volume
+    (these three read from the device when asked), ``few_neighbours`` those with 3 or fewer
+    neighbours.
     """
 
     def __init__(self, samples: PhyxelSamples, material: Material, spacing: float,
@@ -248,10 +249,19 @@ class Model:
                       outputs=[self.d, self.d_sum, self.c, self.c_moment, self.c_sum,
                                self._basis, self.elastic_volume, self.stiffness,
                                self.stiffness_cap, self._rest_stiffness], device=self.device)
-        basis = self._basis.numpy()
-        self.linear_fallback = int((basis == 1).sum())
-        self.regularised = int((basis == 2).sum())
-        self.softened = int((self.elastic_volume.numpy() < self.volume.numpy()).sum())
+
+    # counted when asked: a refit after a cut reads nothing back from the device
+    @property
+    def linear_fallback(self) -> int:
+        return int((self._basis.numpy() == 1).sum())
+
+    @property
+    def regularised(self) -> int:
+        return int((self._basis.numpy() == 2).sum())
+
+    @property
+    def softened(self) -> int:
+        return int((self.elastic_volume.numpy() < self.volume.numpy()).sum())
 
     def state(self) -> State:
         """A state at rest: x = rest, v = 0, no plastic strain."""
