@@ -66,6 +66,14 @@ def spread_piece_labels(base: wp.array(dtype=wp.int32), degree: wp.array(dtype=w
 
 
 @wp.kernel
+def count_piece_roots(labels: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)):
+    """Phyxels that label their own piece: one a piece, once the labels are spread."""
+    i = wp.tid()
+    if labels[i] == i:
+        wp.atomic_add(count, 0, 1)
+
+
+@wp.kernel
 def sum_piece_momenta(piece: wp.array(dtype=wp.int32), mass: wp.array(dtype=float),
                       x: wp.array(dtype=wp.vec3), weighted: wp.array(dtype=wp.vec3)):
     j = wp.tid()
@@ -139,6 +147,8 @@ class Pieces:
         self.labels = wp.zeros(n, dtype=wp.int32, device=d)
         self.piece = wp.full(n, -1, dtype=wp.int32, device=d)
         self._changed = wp.zeros(1, dtype=wp.int32, device=d)
+        self._roots = wp.zeros(1, dtype=wp.int32, device=d)
+        self._labelled = False  # whether ``stats`` come from a labelling of the bonds
         self._piece_mass = wp.zeros(0, dtype=float, device=d)
         self._rest_centre = wp.zeros(0, dtype=wp.vec3, device=d)
         self._weighted = wp.zeros(0, dtype=wp.vec3, device=d)
@@ -161,12 +171,27 @@ class Pieces:
             self.model.fixed.assign(self._fixed)
         self._free, self.parked = [], 0
         self.stats = PieceStats(pieces=1 if self.model.count else 0)
+        self._labelled = False
 
     def update(self) -> PieceStats:
-        """Labels the pieces of the current bonds and picks the rigid ones."""
-        m = self.model
-        if m.count == 0:
+        """Labels the pieces of the current bonds and picks the rigid ones. Between two
+        labellings bonds only go (cuts sever them), so pieces only split: as many pieces as
+        the last labelling found are the same pieces, and then only their count is read
+        back (not the labels of every phyxel)."""
+        if self.model.count == 0:
             return self.stats
+        self._spread_labels()
+        if self._labelled:
+            self._roots.zero_()
+            wp.launch(count_piece_roots, dim=self.model.count, inputs=[self.labels],
+                      outputs=[self._roots], device=self.model.device)
+            if int(self._roots.numpy()[0]) == self.stats.pieces:
+                return self.stats
+        return self._classify()
+
+    def _spread_labels(self) -> None:
+        """Each phyxel's label: the smallest index in its piece of the current bonds."""
+        m = self.model
         self.labels.assign(np.arange(m.count, dtype=np.int32))
         changed = 1
         while changed:  # a few rounds per check: the jumps halve the distances
@@ -177,6 +202,10 @@ class Pieces:
                                   m.pair_weights],
                           outputs=[self.labels, self._changed], device=m.device)
             changed = int(self._changed.numpy()[0])
+
+    def _classify(self) -> PieceStats:
+        """The pieces of the spread labels: sizes, which are held, which move rigidly."""
+        m = self.model
         labels = self.labels.numpy()
         roots, inverse, sizes = np.unique(labels, return_inverse=True, return_counts=True)
         held = np.zeros(len(roots), bool)
@@ -192,6 +221,7 @@ class Pieces:
         self._free = [members[k] for k in np.flatnonzero(~held)]
         self.stats = PieceStats(len(roots), count, int(sizes[rigid].sum()),
                                 len(self._free) + self.parked, self.parked)
+        self._labelled = True
         return self.stats
 
     def park(self, state: State, down: np.ndarray, floor: float) -> int:
@@ -212,7 +242,7 @@ class Pieces:
         self.model.fixed.assign(fixed)
         state.v.assign(v)
         self.parked += len(fallen)
-        self.update()  # parked pieces are held now: neither free nor rigid
+        self._classify()  # parked pieces are held now: neither free nor rigid
         return len(fallen)
 
     def _set_rigid(self, piece: np.ndarray, count: int) -> None:
