@@ -322,7 +322,7 @@ class Simulation:
         # lattice plane) leaves each of them on one definite side, the side its nodes are on
         rest = rest + OCCLUSION_NUDGE * self.model.spacing * self.body.nudge_direction
         self._cuts.append(rest)
-        self._cut_mesh = cut_mesh(np.concatenate(self._cuts), self.device)
+        self._cut_mesh = None  # built when the surface coupling needs it (_all_cuts)
         self._fresh_cuts.append(rest)  # nodes see fewer phyxels now (and may be new)
         stats.occlusion = self.occlusion.update(rest)
         stats.timings["occlusion"] = time.perf_counter() - t0
@@ -337,12 +337,14 @@ class Simulation:
 
     def _deform_surface(self) -> None:
         """Moves the surface with the phyxels: grid nodes by eq. 5, vertices from nodes."""
+        keys = self.body.node_keys()
         if self._coupling is None:
             self._coupling = NodeCoupling(self.model, self.body.node_positions(),
-                                          self._cut_mesh, self.body.node_keys())
+                                          self._all_cuts(), keys)
         elif self._fresh_cuts:
+            grows = len(keys) > self._coupling.count  # new nodes see past every cut
             self._coupling = self._coupling.update(
-                self.body.node_keys(), self.body.node_positions(), self._cut_mesh,
+                keys, self.body.node_positions(), self._all_cuts() if grows else None,
                 cut_mesh(np.concatenate(self._fresh_cuts), self.device))
         self._fresh_cuts = []
         node_u, node_grad = self._coupling.displacements(self.solver, self.substepper.state)
@@ -352,6 +354,14 @@ class Simulation:
                     > SURFACE_TOLERANCE)):
             self._reported = vertices.copy()
             self._surface_dirty = True
+
+    def _all_cuts(self):
+        """BVH (``wp.Mesh``) of every cut triangle so far, rest space, or None before any:
+        built when first asked after a cut (most cutting frames add no grid node and need
+        only their own triangles)."""
+        if self._cut_mesh is None and self._cuts:
+            self._cut_mesh = cut_mesh(np.concatenate(self._cuts), self.device)
+        return self._cut_mesh
 
     # -- output ------------------------------------------------------------------------------
 

@@ -131,6 +131,27 @@ def test_a_node_follows_only_the_phyxels_it_sees_past_a_cut():
     assert hidden.blind == 0
 
 
+def test_a_coupling_update_takes_only_points_that_extend_its_own():
+    """An update keeps the rows of the coupling's points and appends the new ones' (a cut
+    appends the grid nodes it needs): other keys are refused, and new points need the BVH
+    of every cut so far to be hidden past."""
+    from surgical_cut.occlusion import cut_mesh
+
+    model = block(jitter=0.0)
+    plane = cut_mesh(plane_triangles([0.0011, 0.0, 0.0], [1.0, 0.0, 0.0], 0.05), "cpu")
+    points = np.array([[0.0005, 0.0, 0.0], [0.02, 0.0, 0.0], [-0.01, 0.0, 0.0]])
+    coupling = NodeCoupling(model, points[:2], plane, np.array([5, 9]))
+    grown = coupling.update(np.array([5, 9, 2]), points, plane, plane)
+    want = NodeCoupling(model, points, plane, np.array([5, 9, 2]))
+    for name in ("offsets", "phyxels", "weights"):
+        np.testing.assert_array_equal(getattr(grown, name).numpy(), getattr(want, name).numpy())
+    assert coupling.update(np.array([5, 9]), points[:2], None, plane).count == 2
+    with pytest.raises(ValueError, match="begin with"):
+        coupling.update(np.array([9, 5]), points[:2], plane, plane)
+    with pytest.raises(ValueError, match="every cut"):
+        coupling.update(np.array([5, 9, 2]), points, None, plane)
+
+
 @pytest.mark.parametrize("samples", [0, 33])
 def test_disks_refuse_a_sample_count_a_mask_row_cannot_hold(samples):
     with pytest.raises(ValueError, match="samples per side"):

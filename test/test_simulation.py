@@ -282,7 +282,7 @@ def test_the_surface_coupling_updated_cut_by_cut_equals_one_built_at_once(sim):
         t += 1 / 60
     assert updates > 5 and len(sim._cuts) > 5
     got = sim._coupling
-    want = NodeCoupling(sim.model, sim.body.node_positions(), sim._cut_mesh,
+    want = NodeCoupling(sim.model, sim.body.node_positions(), sim._all_cuts(),
                         sim.body.node_keys())
     assert np.array_equal(got.keys, want.keys)
     assert np.array_equal(got.offsets.numpy(), want.offsets.numpy())

@@ -88,7 +88,7 @@ class NodeCoupling:
         """Points that see no phyxel past the cuts (they keep them all, unhidden)."""
         return int(self._blind.numpy().sum())
 
-    def update(self, keys: np.ndarray, points: np.ndarray, cuts: wp.Mesh,
+    def update(self, keys: np.ndarray, points: np.ndarray, cuts: wp.Mesh | None,
                new_cuts: wp.Mesh) -> "NodeCoupling":
         """The coupling after a cut, equal to ``NodeCoupling(model, points, cuts, keys)``
         at a fraction of its cost: the points begin with this coupling's (a cut appends the
@@ -100,15 +100,18 @@ class NodeCoupling:
         Args:
             keys: (P,) int64, the points' names, this coupling's first; ``points`` [m]
                 (P, 3) their rest positions; ``cuts``, ``new_cuts``: BVHs of all cut
-                triangles and of the new.
+                triangles and of the new (``cuts`` only new points need: None if none).
 
         Raises:
-            ValueError: ``keys`` does not begin with this coupling's keys.
+            ValueError: ``keys`` does not begin with this coupling's keys, or new points
+                come without ``cuts``.
         """
         keys = np.asarray(keys)
         n = self.count
         if len(keys) < n or not np.array_equal(keys[:n], self.keys):
             raise ValueError("the points of an update must begin with the coupling's own")
+        if len(keys) > n and cuts is None:
+            raise ValueError("new points need the BVH of every cut so far")
         pts = np.asarray(points, np.float64).reshape(-1, 3)
         fresh = NodeCoupling(self.model, pts[n:], cuts, keys[n:])
         d = self.model.device
