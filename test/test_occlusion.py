@@ -65,6 +65,25 @@ def test_warp_counts_match_embree_within_one_sample_per_disk():
     assert (weights[~touched] == 1.0).all()  # untouched pairs have no mask and full weight
 
 
+def test_a_pair_both_phyxels_list_is_cast_once_and_weighs_the_same_both_ways():
+    model = block()
+    twin, owner = model.twin_slot.numpy(), model.slot_owner.numpy()
+    neighbour = model.neighbours.numpy()
+    slots, _, _ = pairs(model)
+    both = slots[twin[slots] >= 0]
+    assert len(both) > 0.5 * len(slots)
+    np.testing.assert_array_equal(owner[twin[both]], neighbour[both])
+    np.testing.assert_array_equal(twin[twin[both]], both)
+    disks = OcclusionDisks(model, samples=16)
+    stats = disks.update(random_triangles(np.random.default_rng(5), 30, 0.004))
+    mask, weights = disks.mask_of_slot.numpy(), model.pair_weights.numpy()
+    touched = both[mask[both] >= 0]
+    assert len(touched) > 100
+    np.testing.assert_array_equal(mask[twin[touched]], mask[touched])  # one mask a pair
+    np.testing.assert_array_equal(weights[twin[touched]], weights[touched])
+    assert stats.masks == len(np.unique(mask[mask >= 0])) == stats.pairs
+
+
 def test_masks_count_a_sample_once_and_cuts_in_pieces_add_up():
     rng = np.random.default_rng(3)
     tri = random_triangles(rng, 30, 0.004)

@@ -137,7 +137,8 @@ class Model:
     with ``d_sum`` (N,) vec3 and the rest moments
     ``c_moment`` (N,) mat33 and ``c_sum`` (N,) vec3 of ``c``. Reverse rows (the
     edge slots of the rows that list each phyxel) ``rev_base``, ``rev_degree`` (N,) and
-    ``rev_edge`` in the same layout. ``edge_count`` real edges, ``edge_slots`` S >= it.
+    ``rev_edge`` in the same layout; ``twin_slot`` (S,) the slot of each pair in the other
+    phyxel's row (-1: not listed there). ``edge_count`` real edges, ``edge_slots`` S >= it.
     Material: ``lam_stvk``, ``mu``, ``kv``, ``ks`` [Pa] and the plasticity numbers.
 
     Counts: ``linear_fallback`` phyxels whose gradient is the linear fit of eq. 4 (too few
@@ -210,6 +211,7 @@ class Model:
         self.stiffness_cap = 0.0
         self._rest_stiffness = wp.zeros(0, dtype=float, device=device)
         self._reverse(targets, slots)
+        self._twins(owner[slots], targets, slots)
         self.update_mls()
         self._rest_stiffness = wp.clone(self.stiffness)
         self.stiffness_cap = (float(np.percentile(self.stiffness.numpy(), STIFFNESS_PERCENTILE))
@@ -230,6 +232,19 @@ class Model:
         self.rev_base = wp.array(base, dtype=wp.int32, device=d)
         self.rev_degree = wp.array(counts.astype(np.int32), dtype=wp.int32, device=d)
         self.rev_edge = wp.array(rev_edge, dtype=wp.int32, device=d)
+
+    def _twins(self, owners: np.ndarray, targets: np.ndarray, slots: np.ndarray) -> None:
+        """``twin_slot`` (S,) int32: the slot of the same pair in the other phyxel's row, -1
+        where that row does not list it (the supports are adaptive, not symmetric)."""
+        n = max(self.count, 1)
+        keys = owners.astype(np.int64) * n + targets
+        back = targets.astype(np.int64) * n + owners
+        order = np.argsort(keys)
+        at = order[np.minimum(np.searchsorted(keys[order], back), max(len(keys) - 1, 0))]
+        found = keys[at] == back
+        twin = np.full(max(self.edge_slots, 1), -1, np.int32)
+        twin[slots[found]] = slots[at[found]]
+        self.twin_slot = wp.array(twin, dtype=wp.int32, device=self.device)
 
     def rows(self, values: np.ndarray) -> list[np.ndarray]:
         """Per-phyxel rows of a per-edge-slot host array (S, ...), in neighbour order."""

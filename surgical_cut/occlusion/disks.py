@@ -57,8 +57,9 @@ def obscured_samples(mesh: wp.Mesh, pa: np.ndarray, pb: np.ndarray, samples: int
 
 @dataclass
 class OcclusionStats:
-    """One ``update``: ``pairs`` edge slots whose disks were tested, ``new_masks`` masks made
-    for pairs touched the first time, ``masks`` in use after it, ``rows`` phyxel rows whose
+    """One ``update``: ``pairs`` pairs whose disks were tested (a pair both phyxels list
+    once: its two edge slots share a mask), ``new_masks`` masks made for pairs touched the
+    first time, ``masks`` in use after it, ``rows`` phyxel rows whose
     weights changed, ``severed`` edge slots at weight 0 after it (all cuts so far),
     ``newly_severed`` of them brought to 0 by this update."""
 
@@ -121,7 +122,7 @@ class OcclusionDisks:
             self._counts.assign(np.array([self.mask_count, 0, 0, 0], np.int32))
             wp.launch(find_touched_pairs, dim=m.count,
                       inputs=[mesh.id, m.rest, m.radii, m.edge_base, m.degree, m.edge_stride,
-                              m.neighbours, self._touched_slot.shape[0]],
+                              m.neighbours, m.twin_slot, self._touched_slot.shape[0]],
                       outputs=[self.mask_of_slot, self._counts, self._touched_slot,
                                self._touched_owner], device=d)
             masks, touched = (int(v) for v in self._counts.numpy()[:2])
@@ -142,8 +143,9 @@ class OcclusionDisks:
                               self._touched_owner, self.mask_of_slot, self.samples],
                       outputs=[self.masks], device=d)
             wp.launch(weigh_touched_pairs, dim=touched,
-                      inputs=[self._touched_slot, self._touched_owner, self.mask_of_slot,
-                              self.masks, self.samples, self.disk_samples],
+                      inputs=[self._touched_slot, self._touched_owner, m.neighbours,
+                              m.twin_slot, self.mask_of_slot, self.masks, self.samples,
+                              self.disk_samples],
                       outputs=[m.pair_weights, self.changed, self._counts], device=d)
             rows, severed = (int(v) for v in self._counts.numpy()[2:])
             self.severed += severed

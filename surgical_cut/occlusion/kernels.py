@@ -63,15 +63,18 @@ def box_touches_mesh(mesh: wp.uint64, lower: wp.vec3, upper: wp.vec3):
 def find_touched_pairs(mesh: wp.uint64, rest: wp.array(dtype=wp.vec3),
                        radii: wp.array(dtype=float), base: wp.array(dtype=wp.int32),
                        degree: wp.array(dtype=wp.int32), stride: int,
-                       neighbours: wp.array(dtype=wp.int32), capacity: int,
-                       mask_of_slot: wp.array(dtype=wp.int32),
+                       neighbours: wp.array(dtype=wp.int32), twin_slot: wp.array(dtype=wp.int32),
+                       capacity: int, mask_of_slot: wp.array(dtype=wp.int32),
                        counts: wp.array(dtype=wp.int32), touched_slot: wp.array(dtype=wp.int32),
                        touched_owner: wp.array(dtype=wp.int32)):
     """Edge slots whose pair's cones may meet the new triangles (bounding boxes overlap).
 
     Each gets a mask row block if it has none (``counts[0]`` masks in use; indices past the
     host's current capacity are fine, the host grows the masks before the casts) and is listed
-    in ``touched_*`` up to ``capacity`` entries (``counts[1]`` counts them all).
+    in ``touched_*`` up to ``capacity`` entries (``counts[1]`` counts them all). A pair listed
+    both ways (``twin_slot``) is listed once, by its lower phyxel, and its two slots share the
+    mask: its disk is the same either way. The higher one's row touches it too, as the pair's
+    box lies inside that row's reach.
     """
     i = wp.tid()
     p = rest[i]
@@ -80,11 +83,17 @@ def find_touched_pairs(mesh: wp.uint64, rest: wp.array(dtype=wp.vec3),
         return
     for s in range(degree[i]):
         k = base[i] + s * stride
-        q = rest[neighbours[k]]
+        j = neighbours[k]
+        twin = twin_slot[k]
+        q = rest[j]
         pad = wp.vec3(0.5 * DISK_RADIUS * wp.length(q - p))
-        if box_touches_mesh(mesh, wp.min(p, q) - pad, wp.max(p, q) + pad):
+        if (twin < 0 or i < j) and box_touches_mesh(mesh, wp.min(p, q) - pad,
+                                                    wp.max(p, q) + pad):
             if mask_of_slot[k] < 0:
-                mask_of_slot[k] = wp.atomic_add(counts, 0, 1)
+                m = wp.atomic_add(counts, 0, 1)
+                mask_of_slot[k] = m
+                if twin >= 0:
+                    mask_of_slot[twin] = m
             t = wp.atomic_add(counts, 1, 1)
             if t < capacity:
                 touched_slot[t] = k
@@ -123,11 +132,13 @@ def cast_disk_rays(mesh: wp.uint64, rest: wp.array(dtype=wp.vec3),
 @wp.kernel
 def weigh_touched_pairs(touched_slot: wp.array(dtype=wp.int32),
                         touched_owner: wp.array(dtype=wp.int32),
+                        neighbours: wp.array(dtype=wp.int32), twin_slot: wp.array(dtype=wp.int32),
                         mask_of_slot: wp.array(dtype=wp.int32), masks: wp.array2d(dtype=wp.int32),
                         samples: int, disk_samples: int, pair_weights: wp.array(dtype=float),
                         changed: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32)):
-    """w' = 1 - obscured / n for each touched pair; flags its phyxel's row as changed
-    (``counts[2]`` rows newly flagged, ``counts[3]`` pairs that reached weight 0)."""
+    """w' = 1 - obscured / n for each touched pair, in its slot and its twin's; flags the rows
+    of both phyxels as changed (``counts[2]`` rows newly flagged, ``counts[3]`` slots that
+    reached weight 0)."""
     t = wp.tid()
     k = touched_slot[t]
     m = mask_of_slot[k]
@@ -141,6 +152,13 @@ def weigh_touched_pairs(touched_slot: wp.array(dtype=wp.int32),
             wp.atomic_add(counts, 3, 1)
         if wp.atomic_exch(changed, touched_owner[t], 1) == 0:
             wp.atomic_add(counts, 2, 1)
+        twin = twin_slot[k]
+        if twin >= 0:
+            pair_weights[twin] = weight
+            if weight <= 0.0:
+                wp.atomic_add(counts, 3, 1)
+            if wp.atomic_exch(changed, neighbours[k], 1) == 0:
+                wp.atomic_add(counts, 2, 1)
 
 
 @wp.kernel
