@@ -235,3 +235,16 @@ def test_the_coarse_space_takes_fewer_iterations_to_a_sag_at_least_as_accurate()
     assert iterations < jacobi_iterations
     assert np.abs(exact).max() > 1e-4
     assert np.abs(two_level - exact).max() <= np.abs(jacobi - exact).max()
+
+
+def test_a_body_of_more_aggregates_than_the_coarse_limit_runs_jacobi_alone(monkeypatch):
+    """Aggregates are never grown to fit under ``COARSE_MAX`` (grown ones made CG slower on
+    the 100k block): a body that needs more runs Jacobi alone, as one with too few does."""
+    from surgical_cut.meshless import implicit
+
+    model, _ = clamped_block(spacing=0.002, damping=30.0)
+    aggregates = len(implicit.coarse_aggregates(
+        model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0, model.spacing)[1]) - 1
+    assert ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0).coarse_size == 3 * aggregates
+    monkeypatch.setattr(implicit, "COARSE_MAX", aggregates - 1)
+    assert ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0).coarse_size == 0

@@ -27,6 +27,8 @@ and kept (``bench/cg_preconditioners.py``: an operator of the first frame does a
 fresh one after 85 frames of cutting). Jacobi resolves the stiff, local modes and leaves
 the slow, global ones, which the coarse space takes: in the frames after the blade crosses
 a row of phyxels, Jacobi alone took 87 iterations at the p95 of the default scene, 49 now.
+Bodies of fewer than ``COARSE_MIN`` or more than ``COARSE_MAX`` aggregates (about 10k
+phyxels) use Jacobi alone.
 """
 
 from __future__ import annotations
@@ -80,10 +82,13 @@ CONTACT_MARGIN_SPACINGS = 0.25
 CHECK_EVERY = 4
 #: Entries each thread sums in a dot product.
 DOT_CHUNK = 64
-#: Phyxel spacings along each side of a coarse aggregate...
+#: Phyxel spacings along each side of a coarse aggregate.
 COARSE_SIDE = 3
-#: ...made larger where there would be more aggregates than this (the coarse inverse is
-#: dense: (3 C)^2 floats, and probing it takes 3 C products with A).
+#: More aggregates than this and Jacobi works alone: the coarse inverse is dense ((3 C)^2
+#: floats, probed with 3 C products with A), and aggregates grown larger to stay under it
+#: made CG slower, not faster (H100, the 100k block, 400 aggregates of about 6^3 phyxels:
+#: a median of 132 iterations while cutting against Jacobi's 82, 68.6 against 27.6 ms a
+#: frame, side by side).
 COARSE_MAX = 400
 #: Fewer aggregates than this and Jacobi works alone: a coarse space of a few translations
 #: holds no smooth mode the clamped body has (a 60-phyxel block's 2 aggregates made CG
@@ -92,21 +97,17 @@ COARSE_MIN = 8
 
 
 def coarse_aggregates(rest: np.ndarray, fixed: np.ndarray, spacing: float,
-                      side: float = COARSE_SIDE, most: int = COARSE_MAX):
+                      side: float = COARSE_SIDE):
     """Aggregates of the free phyxels: cubes of ``side`` spacings over rest positions [m]
-    (N, 3), grown until there are at most ``most``. Returns each phyxel's aggregate (N,)
-    int32 (-1: fixed), and the members of each aggregate as CSR (start (A + 1,), members)."""
+    (N, 3). Returns each phyxel's aggregate (N,) int32 (-1: fixed), and the members of
+    each aggregate as CSR (start (A + 1,), members)."""
     free = np.flatnonzero(~fixed)
     aggregate = np.full(len(rest), -1, np.int32)
     if len(free) == 0:
         return aggregate, np.zeros(1, np.int32), np.zeros(0, np.int32)
     lo = rest[free].min(axis=0)
-    while True:
-        cells = np.floor((rest[free] - lo) / (side * spacing) + 1e-6).astype(np.int64)
-        _, index = np.unique(cells, axis=0, return_inverse=True)
-        if index.max() < most:
-            break
-        side *= 1.25
+    cells = np.floor((rest[free] - lo) / (side * spacing) + 1e-6).astype(np.int64)
+    _, index = np.unique(cells, axis=0, return_inverse=True)
     index = index.ravel()
     aggregate[free] = index
     order = np.argsort(index, kind="stable")
@@ -168,7 +169,8 @@ class ImplicitSolver(Solver):
         aggregate, start, members = coarse_aggregates(
             model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0, model.spacing)
         aggregates = len(start) - 1
-        self._coarse_size = 3 * aggregates if coarse and aggregates >= COARSE_MIN else 0
+        self._coarse_size = 3 * aggregates if coarse and \
+            COARSE_MIN <= aggregates <= COARSE_MAX else 0
         self._aggregate = wp.array(aggregate, dtype=wp.int32, device=d)
         self._members_start = wp.array(start, dtype=wp.int32, device=d)
         self._members = wp.array(members if len(members) else np.zeros(1, np.int32),
