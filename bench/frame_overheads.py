@@ -26,8 +26,10 @@ from bench.machine import describe, device_bench, write_doc
 
 #: Launch cost from Python on an H100 [s] (shared/gpu/README.md, measured with this Warp).
 H100_LAUNCH_S = 15.5e-6
-#: Cutting frames counted per scene (the incision's first, after the blade enters).
+#: Cutting frames counted per scene (the incision's first, after the blade enters), and at
+#: most this many idle ones after them.
 FRAMES = 40
+IDLE_FRAMES = 10
 STAGES = ("cut", "occlusion", "model", "substeps", "surface")
 SIMULATION = str(Path(__file__).resolve().parent.parent / "surgical_cut" / "simulation.py")
 
@@ -47,7 +49,7 @@ def _stage() -> str:
         return "occlusion" if "occlusion" in callee.f_code.co_filename else "model"
     if name == "_set_tool":
         return "substeps"
-    if name == "_deform_surface":
+    if name in ("_deform_surface", "_all_cuts"):
         return "surface"
     if name == "step":
         return {"cut": "cut", "frame": "substeps", "park": "substeps"}.get(called, "other")
@@ -113,11 +115,12 @@ def run(scene, device: str, frames: int) -> dict:
         if stats.occlusion is not None and stats.occlusion.pairs:
             cutting.append(c.counts)
         t += FRAME
-    while len(idle) < 10:
+    for _ in range(IDLE_FRAMES):  # the awake ones, until the body sleeps
         with Counting() as c:
             stats = sim.step(FRAME)
-        if stats.solver.substeps:
-            idle.append(c.counts)
+        if not stats.solver.substeps:
+            break
+        idle.append(c.counts)
     wp.synchronize_device(device)
     return {"phyxels": sim.phyxel_count, "triangles": len(sim.surface()[1]),
             "cutting": cutting, "idle": idle}
@@ -140,8 +143,8 @@ def main() -> None:
     lines = ["# What a frame asks of the device, by stage", "",
              f"Machine: {describe()}; Warp device `{args.device}` (the counts are the same on "
              "a GPU: one code path). The incision at 20 mm/s, 1 kHz poses into 60 Hz frames; "
-             f"medians per frame over its first {args.frames} cutting frames and the 10 idle "
-             "frames after (the body settling). Launches are `wp.launch` calls, graphs the "
+             f"medians per frame over its first {args.frames} cutting frames and up to "
+             f"{IDLE_FRAMES} idle frames after (the body settling). Launches are `wp.launch` calls, graphs the "
              "solver's captured frames (one launch each, whatever they hold), read-backs "
              "`array.numpy()` calls: each waits for the device. Regenerate: "
              f"`.venv/bin/python -m bench.frame_overheads --scenes {args.scenes}`.", "",
@@ -153,6 +156,8 @@ def main() -> None:
         result = run(scene_with(count), args.device, args.frames)
         for kind in ("cutting", "idle"):
             frames = result[kind]
+            if not frames:
+                continue
             total = {what: 0.0 for what in ("launches", "graphs", "read-backs", "bytes")}
             for stage in STAGES + ("other",):
                 row = {what: _median(frames, stage, what) for what in total}
