@@ -248,3 +248,27 @@ def test_a_body_of_more_aggregates_than_the_coarse_limit_runs_jacobi_alone(monke
     assert ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0).coarse_size == 3 * aggregates
     monkeypatch.setattr(implicit, "COARSE_MAX", aggregates - 1)
     assert ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0).coarse_size == 0
+
+
+@pytest.mark.parametrize("cpu_blocks", [False, True])
+def test_the_matrix_product_sums_x_dot_ax_over_every_phyxel_by_blocks(cloud, monkeypatch,
+                                                                      cpu_blocks):
+    # the dot products of CG are by-products of the kernels that make a vector, summed a
+    # block at a time; the blocks of 256 threads of a GPU also run on the CPU with
+    # enable_cpu_blocks, where the last block is part empty (the cloud is not 256 k phyxels)
+    import warp as wp
+
+    from surgical_cut.meshless.kernels import CG_PAP, REDUCE_BLOCK
+
+    model, solver, rest, *_ = cloud
+    assert model.count % REDUCE_BLOCK
+    monkeypatch.setattr(wp.config, "enable_cpu_blocks", cpu_blocks)
+    solver._dt = 1.0 / 60.0
+    solver._tangents(model.state().x, model.state().plastic)
+    x = wp.array(np.random.default_rng(4).normal(size=rest.shape).astype(np.float32),
+                 dtype=wp.vec3)
+    ax = wp.zeros_like(x)
+    solver._scalars.zero_()
+    solver._apply_matrix(x, ax, CG_PAP)
+    expected = np.sum(x.numpy().astype(np.float64) * ax.numpy().astype(np.float64))
+    assert solver._scalars.numpy()[CG_PAP] == pytest.approx(expected, rel=1e-6)

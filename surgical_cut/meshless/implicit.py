@@ -38,7 +38,7 @@ import math
 import numpy as np
 import warp as wp
 
-from .kernels import (CG_PAP, CG_RZ, CG_RZ_NEW, accumulate_dot, advance_implicit_phyxels,
+from .kernels import (CG_PAP, CG_RZ, CG_RZ_NEW, REDUCE_BLOCK, advance_implicit_phyxels,
                       apply_coarse_inverse, apply_implicit_matrix, apply_phyxel_stiffness,
                       clear_scalar, close_conjugate_gradients, compute_implicit_diagonal,
                       compute_implicit_rhs, compute_phyxel_tangents, fill_coarse_probe,
@@ -80,8 +80,6 @@ IMPLICIT_SPEED_LIMIT = 5.0
 CONTACT_MARGIN_SPACINGS = 0.25
 #: Uncaptured, the host reads whether CG is done every this many iterations.
 CHECK_EVERY = 4
-#: Entries each thread sums in a dot product.
-DOT_CHUNK = 64
 #: Phyxel spacings along each side of a coarse aggregate.
 COARSE_SIDE = 3
 #: More aggregates than this and Jacobi works alone: the coarse inverse is dense ((3 C)^2
@@ -247,10 +245,10 @@ class ImplicitSolver(Solver):
         p = wp.array(np.asarray(p, np.float32), dtype=wp.vec3, device=m.device)
         self._stiffness(p)
         out = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
-        wp.launch(apply_implicit_matrix, dim=m.count,
-                  inputs=[p, m.mass, m.fixed, self._own_dk, self._pair_dk, m.rev_base,
-                          m.rev_degree, m.edge_stride, m.rev_edge, 0.0, 1.0],
-                  outputs=[out], device=m.device)
+        self._reduce(apply_implicit_matrix,
+                     [p, m.mass, m.fixed, self._own_dk, self._pair_dk, m.rev_base,
+                      m.rev_degree, m.edge_stride, m.rev_edge, 0.0, 1.0, m.count, -1],
+                     [out, self._scalars])
         return out.numpy().astype(np.float64)
 
     def _tangents(self, x: wp.array, plastic: wp.array) -> None:
@@ -289,12 +287,16 @@ class ImplicitSolver(Solver):
         self._coarse_inverse.assign(np.linalg.inv(coarse).astype(np.float32))
         self._coarse_dt = self._dt
 
-    def _correct(self, guarded: bool, start: bool) -> bool:
-        """z += S P A_c^-1 P^T r (and p = z at CG's start); False when there is no coarse
-        operator for this step length (Jacobi alone)."""
+    @property
+    def _coarse_ready(self) -> bool:
+        """Whether the coarse space has an operator for this step length (else Jacobi
+        alone)."""
+        return bool(self._coarse_size) and self._coarse_dt == self._dt
+
+    def _correct(self, guarded: bool, start: bool) -> None:
+        """z += S P A_c^-1 P^T r (and p = z at CG's start) and the new r.z (into CG_RZ at
+        the start, else CG_RZ_NEW)."""
         m = self.model
-        if self._coarse_size == 0 or self._coarse_dt != self._dt:
-            return False
         d = m.device
         wp.launch(restrict_to_coarse, dim=self._coarse_size // 3,
                   inputs=[self._r, self._members_start, self._members],
@@ -302,11 +304,11 @@ class ImplicitSolver(Solver):
         wp.launch(apply_coarse_inverse, dim=self._coarse_size,
                   inputs=[self._coarse_inverse, self._coarse_r], outputs=[self._coarse_z],
                   device=d)
-        wp.launch(prolong_coarse_correction, dim=m.count,
-                  inputs=[self._scalars, self._going, int(guarded), int(start), self._coarse_z,
-                          self._aggregate, self._normal],
-                  outputs=[self._z, self._p], device=d)
-        return True
+        self._reduce(prolong_coarse_correction,
+                     [self._scalars, self._going, int(guarded), int(start), self._coarse_z,
+                      self._aggregate, self._normal, self._r, m.count,
+                      CG_RZ if start else CG_RZ_NEW],
+                     [self._z, self._p])
 
     def _solve(self) -> None:
         """Two-level preconditioned, contact-filtered CG for ``_dv`` from ``_rhs``, starting
@@ -314,20 +316,19 @@ class ImplicitSolver(Solver):
         m = self.model
         d = m.device
         self._apply_matrix(self._dv, self._ap)
-        wp.launch(start_conjugate_gradients, dim=m.count,
-                  inputs=[self._rhs, self._ap, self._normal, self._inverse],
-                  outputs=[self._r, self._reaction, self._z, self._p], device=d)
         self._scalars.zero_()
         # the tolerance is relative to Jacobi's r.z: the coarse part only adds to r.z, so
         # CG stops no earlier than it would with Jacobi alone
-        self._dot(self._r, self._z, CG_RZ)
+        self._reduce(start_conjugate_gradients,
+                     [self._rhs, self._ap, self._normal, self._inverse, m.count],
+                     [self._r, self._reaction, self._z, self._p, self._scalars])
         wp.launch(limit_conjugate_gradients, dim=1,
                   inputs=[self._scalars, self.tolerance ** 2,
                           self.floor ** 2 * self._gravity_scale * self._dt ** 2],
                   outputs=[self._count, self._going], device=d)
-        if self._correct(guarded=False, start=True):
+        if self._coarse_ready:
             wp.launch(clear_scalar, dim=1, inputs=[self._scalars, CG_RZ], device=d)
-            self._dot(self._r, self._z, CG_RZ)
+            self._correct(guarded=False, start=True)
         device = wp.get_device(d)
         if device.is_capturing:
             wp.capture_while(self._going, self._iterate)
@@ -341,31 +342,33 @@ class ImplicitSolver(Solver):
         """One CG iteration (nothing changes once CG is done)."""
         m = self.model
         d = m.device
-        self._apply_matrix(self._p, self._ap)
-        self._dot(self._p, self._ap, CG_PAP)
-        wp.launch(step_conjugate_gradients, dim=m.count,
-                  inputs=[self._scalars, self._going, self._inverse, self._normal, self._p,
-                          self._ap],
-                  outputs=[self._dv, self._r, self._reaction, self._z], device=d)
-        self._correct(guarded=True, start=False)
-        self._dot(self._r, self._z, CG_RZ_NEW)
+        self._apply_matrix(self._p, self._ap, CG_PAP)
+        coarse = self._coarse_ready
+        self._reduce(step_conjugate_gradients,
+                     [self._scalars, self._going, self._inverse, self._normal, self._p,
+                      self._ap, m.count, int(not coarse)],
+                     [self._dv, self._r, self._reaction, self._z])
+        if coarse:
+            self._correct(guarded=True, start=False)
         wp.launch(turn_conjugate_gradients, dim=m.count,
                   inputs=[self._scalars, self._going, self._z], outputs=[self._p], device=d)
         wp.launch(close_conjugate_gradients, dim=1, inputs=[self._scalars, self.max_iterations],
                   outputs=[self._count, self._going, self.counters], device=d)
 
-    def _dot(self, a: wp.array, b: wp.array, slot: int) -> None:
-        n = self.model.count
-        threads = max(1, -(-n // DOT_CHUNK))
-        wp.launch(accumulate_dot, dim=threads, inputs=[a, b, n, threads],
-                  outputs=[self._scalars, slot], device=self.model.device)
+    def _reduce(self, kernel, inputs: list, outputs: list) -> None:
+        """A kernel over the phyxels that sums over its blocks (``accumulate_in_block``):
+        launched over whole blocks, the threads past the last phyxel adding 0."""
+        blocks = -(-self.model.count // REDUCE_BLOCK)
+        wp.launch(kernel, dim=blocks * REDUCE_BLOCK, inputs=inputs, outputs=outputs,
+                  block_dim=REDUCE_BLOCK, device=self.model.device)
 
-    def _apply_matrix(self, x: wp.array, out: wp.array) -> None:
-        """out = A x, A = M (1 + c dt) + dt^2 K [kg]."""
+    def _apply_matrix(self, x: wp.array, out: wp.array, dot_slot: int = -1) -> None:
+        """out = A x, A = M (1 + c dt) + dt^2 K [kg]; x.A x into scalars[dot_slot] when
+        that is >= 0."""
         m = self.model
         self._stiffness(x)
-        wp.launch(apply_implicit_matrix, dim=m.count,
-                  inputs=[x, m.mass, m.fixed, self._own_dk, self._pair_dk, m.rev_base,
-                          m.rev_degree, m.edge_stride, m.rev_edge,
-                          1.0 + self.damping * self._dt, self._dt * self._dt],
-                  outputs=[out], device=m.device)
+        self._reduce(apply_implicit_matrix,
+                     [x, m.mass, m.fixed, self._own_dk, self._pair_dk, m.rev_base,
+                      m.rev_degree, m.edge_stride, m.rev_edge, 1.0 + self.damping * self._dt,
+                      self._dt * self._dt, m.count, dot_slot],
+                     [out, self._scalars])

@@ -626,6 +626,19 @@ def pack_frame_record(counters: wp.array(dtype=wp.int32), wrench: wp.array(dtype
 # -- the implicit step (``implicit.py``): backward Euler, one Newton step, solved by CG ------
 
 
+#: Threads of a block in the kernels that sum over it (``accumulate_in_block``).
+REDUCE_BLOCK = 256
+
+
+@wp.func
+def accumulate_in_block(part: wp.float64, scalars: wp.array(dtype=wp.float64), slot: int):
+    """scalars[slot] += the sum of ``part`` over the thread block: one atomic a block, so
+    that a dot product is a by-product of the kernel that makes one of its vectors (no pass
+    of its own). Every thread of the block must call it (no return before), so the kernel
+    is launched over whole blocks (``REDUCE_BLOCK``)."""
+    wp.tile_atomic_add(scalars, wp.tile_sum(wp.tile(part)), offset=slot)
+
+
 @wp.kernel
 def compute_phyxel_tangents(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
                             base: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32),
@@ -728,15 +741,23 @@ def apply_implicit_matrix(x: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float
                           rev_base: wp.array(dtype=wp.int32),
                           rev_degree: wp.array(dtype=wp.int32), stride: int,
                           rev_edge: wp.array(dtype=wp.int32), mass_scale: float, dt2: float,
-                          z: wp.array(dtype=wp.vec3)):
+                          count: int, dot_slot: int, z: wp.array(dtype=wp.vec3),
+                          scalars: wp.array(dtype=wp.float64)):
     """z = A x with A = mass_scale M + dt2 K (the stiffness part: -df from
-    ``apply_phyxel_stiffness`` of x, gathered here); identity rows for fixed phyxels."""
+    ``apply_phyxel_stiffness`` of x, gathered here); identity rows for fixed phyxels.
+    With ``dot_slot`` >= 0, also scalars[dot_slot] += x . z (``accumulate_in_block``: launch
+    with ``count`` padded to whole blocks)."""
     j = wp.tid()
-    if fixed[j] != 0:
-        z[j] = x[j]
-        return
-    z[j] = (mass_scale * mass[j]) * x[j] - dt2 * compute_gathered_force(
-        j, own_force, pair_force, rev_base, rev_degree, stride, rev_edge)
+    part = wp.float64(0.0)
+    if j < count:
+        if fixed[j] != 0:
+            z[j] = x[j]
+        else:
+            z[j] = (mass_scale * mass[j]) * x[j] - dt2 * compute_gathered_force(
+                j, own_force, pair_force, rev_base, rev_degree, stride, rev_edge)
+        part = wp.float64(wp.dot(x[j], z[j]))
+    if dot_slot >= 0:
+        accumulate_in_block(part, scalars, dot_slot)
 
 
 @wp.kernel
@@ -832,21 +853,6 @@ CG_RZ, CG_PAP, CG_RZ_NEW, CG_LIMIT = 0, 1, 2, 3
 
 
 @wp.kernel
-def accumulate_dot(a: wp.array(dtype=wp.vec3), b: wp.array(dtype=wp.vec3), count: int,
-                   threads: int, scalars: wp.array(dtype=wp.float64), slot: int):
-    """scalars[slot] += a . b over ``count`` entries: each of the ``threads`` threads sums
-    the entries t, t + threads, ... (coalesced) and adds once, so that few atomics meet on
-    one address."""
-    t = wp.tid()
-    total = wp.float64(0.0)
-    k = t
-    while k < count:
-        total += wp.float64(wp.dot(a[k], b[k]))
-        k += threads
-    wp.atomic_add(scalars, slot, total)
-
-
-@wp.kernel
 def clear_scalar(scalars: wp.array(dtype=wp.float64), slot: int):
     """scalars[slot] = 0, before a sum is taken again."""
     scalars[slot] = wp.float64(0.0)
@@ -902,40 +908,50 @@ def predict_tool_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
 @wp.kernel
 def start_conjugate_gradients(rhs: wp.array(dtype=wp.vec3), a_dv: wp.array(dtype=wp.vec3),
                               normal: wp.array(dtype=wp.vec3), inverse: wp.array(dtype=float),
-                              r: wp.array(dtype=wp.vec3), reaction: wp.array(dtype=wp.vec3),
-                              z: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3)):
+                              count: int, r: wp.array(dtype=wp.vec3),
+                              reaction: wp.array(dtype=wp.vec3), z: wp.array(dtype=wp.vec3),
+                              p: wp.array(dtype=wp.vec3), scalars: wp.array(dtype=wp.float64)):
     """From the start ``dv`` (its A dv in ``a_dv``): the residual b - A dv, filtered (its
     part along a contact normal is the tool's reaction [N s], kept apart), z = p = M^-1 r
-    (the Jacobi preconditioner ``inverse``): Baraff and Witkin's filtered PCG."""
+    (the Jacobi preconditioner ``inverse``): Baraff and Witkin's filtered PCG; r.z into
+    scalars[CG_RZ]. Over whole blocks of ``REDUCE_BLOCK`` (``accumulate_in_block``)."""
     j = wp.tid()
-    u = rhs[j] - a_dv[j]
-    r[j] = compute_filtered(u, normal[j])
-    reaction[j] = u - r[j]
-    z[j] = inverse[j] * r[j]
-    p[j] = z[j]
+    part = wp.float64(0.0)
+    if j < count:
+        u = rhs[j] - a_dv[j]
+        r[j] = compute_filtered(u, normal[j])
+        reaction[j] = u - r[j]
+        z[j] = inverse[j] * r[j]
+        p[j] = z[j]
+        part = wp.float64(wp.dot(r[j], z[j]))
+    accumulate_in_block(part, scalars, CG_RZ)
 
 
 @wp.kernel
 def step_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.array(dtype=wp.int32),
                              inverse: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3),
                              p: wp.array(dtype=wp.vec3), ap: wp.array(dtype=wp.vec3),
-                             x: wp.array(dtype=wp.vec3), r: wp.array(dtype=wp.vec3),
-                             reaction: wp.array(dtype=wp.vec3), z: wp.array(dtype=wp.vec3)):
+                             count: int, dot: int, x: wp.array(dtype=wp.vec3),
+                             r: wp.array(dtype=wp.vec3), reaction: wp.array(dtype=wp.vec3),
+                             z: wp.array(dtype=wp.vec3)):
     """x += a p, r -= a S A p (S the contact filter; the filtered part goes to the
     reaction), z = M^-1 r with a = (r.z) / (p.A p); nothing once CG is done or where p.A p
-    is not positive."""
+    is not positive. With ``dot`` (Jacobi alone: z is final here), the new r.z into
+    scalars[CG_RZ_NEW]. Over whole blocks of ``REDUCE_BLOCK`` (``accumulate_in_block``)."""
     j = wp.tid()
-    rz = scalars[CG_RZ]
+    part = wp.float64(0.0)
     pap = scalars[CG_PAP]
-    if going[0] == 0 or pap <= wp.float64(0.0):
-        return
-    a = float(rz / pap)
-    step = a * ap[j]
-    kept = compute_filtered(step, normal[j])
-    x[j] = x[j] + a * p[j]
-    r[j] = r[j] - kept
-    reaction[j] = reaction[j] - (step - kept)
-    z[j] = inverse[j] * r[j]
+    if j < count and going[0] != 0 and pap > wp.float64(0.0):
+        a = float(scalars[CG_RZ] / pap)
+        step = a * ap[j]
+        kept = compute_filtered(step, normal[j])
+        x[j] = x[j] + a * p[j]
+        r[j] = r[j] - kept
+        reaction[j] = reaction[j] - (step - kept)
+        z[j] = inverse[j] * r[j]
+        part = wp.float64(wp.dot(r[j], z[j]))
+    if dot != 0:
+        accumulate_in_block(part, scalars, CG_RZ_NEW)
 
 
 @wp.kernel
@@ -989,19 +1005,24 @@ def apply_coarse_inverse(inverse: wp.array2d(dtype=float), r: wp.array(dtype=flo
 def prolong_coarse_correction(scalars: wp.array(dtype=wp.float64),
                               going: wp.array(dtype=wp.int32), guarded: int, also_p: int,
                               coarse: wp.array(dtype=float), aggregate: wp.array(dtype=wp.int32),
-                              normal: wp.array(dtype=wp.vec3), z: wp.array(dtype=wp.vec3),
+                              normal: wp.array(dtype=wp.vec3), r: wp.array(dtype=wp.vec3),
+                              count: int, dot_slot: int, z: wp.array(dtype=wp.vec3),
                               p: wp.array(dtype=wp.vec3)):
-    """z += S P z_c (S the contact filter), and p = z when ``also_p`` (CG's start); when
-    ``guarded``, nothing where ``step_conjugate_gradients`` did nothing."""
+    """z += S P z_c (S the contact filter), and p = z when ``also_p`` (CG's start), and the
+    new r.z into scalars[dot_slot]; when ``guarded``, nothing where
+    ``step_conjugate_gradients`` did nothing. Over whole blocks of ``REDUCE_BLOCK``
+    (``accumulate_in_block``)."""
     j = wp.tid()
-    if guarded != 0 and (going[0] == 0 or scalars[CG_PAP] <= wp.float64(0.0)):
-        return
-    a = aggregate[j]
-    if a >= 0:
-        c = wp.vec3(coarse[3 * a + 0], coarse[3 * a + 1], coarse[3 * a + 2])
-        z[j] = z[j] + compute_filtered(c, normal[j])
-    if also_p != 0:
-        p[j] = z[j]
+    part = wp.float64(0.0)
+    if j < count and (guarded == 0 or (going[0] != 0 and scalars[CG_PAP] > wp.float64(0.0))):
+        a = aggregate[j]
+        if a >= 0:
+            c = wp.vec3(coarse[3 * a + 0], coarse[3 * a + 1], coarse[3 * a + 2])
+            z[j] = z[j] + compute_filtered(c, normal[j])
+        if also_p != 0:
+            p[j] = z[j]
+        part = wp.float64(wp.dot(r[j], z[j]))
+    accumulate_in_block(part, scalars, dot_slot)
 
 
 @wp.kernel
