@@ -5,7 +5,8 @@ frames: dissipation, stability at a frame-sized step, the static state, contact.
 import numpy as np
 import pytest
 
-from surgical_cut.meshless import Control, ImplicitSolver, Model, Substepper, sample_phyxels
+from surgical_cut.meshless import (Control, ImplicitSolver, Model, PhyxelSamples, Substepper,
+                                   sample_phyxels)
 from surgical_cut.meshless.implicit import CONTACT_MARGIN_SPACINGS
 from surgical_cut.reference import meshless as ref
 
@@ -237,17 +238,61 @@ def test_the_coarse_space_takes_fewer_iterations_to_a_sag_at_least_as_accurate()
     assert np.abs(two_level - exact).max() <= np.abs(jacobi - exact).max()
 
 
-def test_a_body_of_more_aggregates_than_the_coarse_limit_runs_jacobi_alone(monkeypatch):
-    """Aggregates are never grown to fit under ``COARSE_MAX`` (grown ones made CG slower on
-    the 100k block): a body that needs more runs Jacobi alone, as one with too few does."""
+def test_a_body_of_more_aggregates_than_the_coarse_limit_takes_cubes_of_4_then_jacobi(
+        monkeypatch):
+    """Aggregates are cubes of 3 spacings, or of 4 where those would be more than
+    ``COARSE_MAX``, never larger (400 of about 6 made CG slower on the 100k block): a body
+    that needs more runs Jacobi alone, as one with too few does."""
     from surgical_cut.meshless import implicit
 
     model, _ = clamped_block(spacing=0.002, damping=30.0)
-    aggregates = len(implicit.coarse_aggregates(
-        model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0, model.spacing)[1]) - 1
-    assert ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0).coarse_size == 3 * aggregates
-    monkeypatch.setattr(implicit, "COARSE_MAX", aggregates - 1)
-    assert ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0).coarse_size == 0
+    rest, fixed = model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0
+    count = {side: len(implicit.coarse_aggregates(rest, fixed, model.spacing, side)[1]) - 1
+             for side in (3, 4)}
+    assert implicit.COARSE_MIN <= count[4] < count[3]
+
+    def solver():
+        return ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0)
+
+    assert (solver().coarse_side, solver().coarse_size) == (3, 3 * count[3])
+    monkeypatch.setattr(implicit, "COARSE_MAX", count[3] - 1)
+    assert (solver().coarse_side, solver().coarse_size) == (4, 3 * count[4])
+    monkeypatch.setattr(implicit, "COARSE_MAX", count[4] - 1)
+    assert solver().coarse_size == 0
+
+
+def test_the_coarse_operator_probed_a_colour_at_a_time_is_p_t_a_p():
+    """A product with A per colour of aggregates and axis gives every column of
+    A_c = P^T A P at once: the same operator as a product per column. The bar is long
+    enough for aggregates 7 cubes apart to share a colour."""
+    import warp as wp
+
+    scene = block_scene(size=(0.06, 0.008, 0.008), spacing=0.002)
+    samples = sample_phyxels(scene)
+    x = samples.positions[:, 0]
+    fixed = (x < x.min() + 1e-9) | (x > x.max() - 1e-9)
+    model = Model(PhyxelSamples(samples.positions, samples.volume, samples.mass, fixed),
+                  scene.material, 0.002)
+    solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0)
+    colours = solver._colour.numpy()[:solver.coarse_size // 3]
+    assert len(np.unique(colours)) < len(colours)
+    solver._dt = 1.0 / 60.0
+    solver._tangents(model.state().x, model.state().plastic)
+    solver._probe_coarse()
+    aggregate = solver._aggregate.numpy()
+    product = np.zeros((model.count, 3, solver.coarse_size))
+    out = wp.zeros(model.count, dtype=wp.vec3)
+    for col in range(solver.coarse_size):
+        column = np.zeros((model.count, 3), np.float32)
+        column[aggregate == col // 3, col % 3] = 1.0
+        solver._apply_matrix(wp.array(column, dtype=wp.vec3), out)
+        product[:, :, col] = out.numpy()
+    coarse = np.zeros((solver.coarse_size, solver.coarse_size))
+    for a in range(solver.coarse_size // 3):
+        coarse[3 * a:3 * a + 3] = product[aggregate == a].sum(axis=0)
+    coarse = 0.5 * (coarse + coarse.T)
+    np.testing.assert_allclose(solver._coarse_inverse.numpy() @ coarse,
+                               np.eye(solver.coarse_size), atol=1e-4)
 
 
 @pytest.mark.parametrize("cpu_blocks", [False, True])

@@ -21,9 +21,9 @@ still one graph with no copy. (Warp's ``warp.optim.linear.cg`` does the same on 
 its tiled dot products take milliseconds each on the CPU.)
 
 The preconditioner is two-level and additive: Jacobi plus a coarse correction
-P A_c^-1 P^T r, P the rigid translations of aggregates of ``COARSE_SIDE``^3 phyxels (the
+P A_c^-1 P^T r, P the rigid translations of aggregates of ``COARSE_SIDES``^3 phyxels (the
 fixed ones left out) and A_c = P^T A P, probed from A at the first step of each step length
-and kept (``bench/cg_preconditioners.py``: an operator of the first frame does as well as a
+(a product with A per colour of aggregates and axis) and kept (``bench/cg_preconditioners.py``: an operator of the first frame does as well as a
 fresh one after 85 frames of cutting). Jacobi resolves the stiff, local modes and leaves
 the slow, global ones, which the coarse space takes: in the frames after the blade crosses
 a row of phyxels, Jacobi alone took 87 iterations at the p95 of the default scene, 49 now.
@@ -80,38 +80,62 @@ IMPLICIT_SPEED_LIMIT = 5.0
 CONTACT_MARGIN_SPACINGS = 0.25
 #: Uncaptured, the host reads whether CG is done every this many iterations.
 CHECK_EVERY = 4
-#: Phyxel spacings along each side of a coarse aggregate.
-COARSE_SIDE = 3
-#: More aggregates than this and Jacobi works alone: the coarse inverse is dense ((3 C)^2
-#: floats, probed with 3 C products with A), and aggregates grown larger to stay under it
-#: made CG slower, not faster (H100, the 100k block, 400 aggregates of about 6^3 phyxels:
-#: a median of 132 iterations while cutting against Jacobi's 82, 68.6 against 27.6 ms a
-#: frame, side by side).
-COARSE_MAX = 400
+#: Phyxel spacings along each side of a coarse aggregate: the first of these that makes
+#: no more than ``COARSE_MAX`` aggregates. Cubes of 3 do best; of 4, nearly as well (the
+#: block at 29k phyxels, its first 20 cutting frames: a median of 33.5 and 36 iterations,
+#: Jacobi alone 55.5, on the CPU). Larger cubes are poor: 400 of about 6^3 phyxels took
+#: the 100k block from Jacobi's 82 iterations to 132 (H100).
+COARSE_SIDES = (3, 4)
+#: More aggregates than this and Jacobi works alone: the coarse inverse is dense, (3 C)^2
+#: floats (104 MB at 1700) read once an iteration.
+COARSE_MAX = 1700
 #: Fewer aggregates than this and Jacobi works alone: a coarse space of a few translations
 #: holds no smooth mode the clamped body has (a 60-phyxel block's 2 aggregates made CG
 #: stop 15 % sooner and 1.6x less accurate at the default tolerance).
 COARSE_MIN = 8
 
 
-def coarse_aggregates(rest: np.ndarray, fixed: np.ndarray, spacing: float,
-                      side: float = COARSE_SIDE):
+def coarse_aggregates(rest: np.ndarray, fixed: np.ndarray, spacing: float, side: float):
     """Aggregates of the free phyxels: cubes of ``side`` spacings over rest positions [m]
-    (N, 3). Returns each phyxel's aggregate (N,) int32 (-1: fixed), and the members of
-    each aggregate as CSR (start (A + 1,), members)."""
+    (N, 3). Returns each phyxel's aggregate (N,) int32 (-1: fixed), the members of each
+    aggregate as CSR (start (A + 1,), members) and each aggregate's cube (A, 3) int64."""
     free = np.flatnonzero(~fixed)
     aggregate = np.full(len(rest), -1, np.int32)
     if len(free) == 0:
-        return aggregate, np.zeros(1, np.int32), np.zeros(0, np.int32)
+        return (aggregate, np.zeros(1, np.int32), np.zeros(0, np.int32),
+                np.zeros((0, 3), np.int64))
     lo = rest[free].min(axis=0)
     cells = np.floor((rest[free] - lo) / (side * spacing) + 1e-6).astype(np.int64)
-    _, index = np.unique(cells, axis=0, return_inverse=True)
+    cubes, index = np.unique(cells, axis=0, return_inverse=True)
     index = index.ravel()
     aggregate[free] = index
     order = np.argsort(index, kind="stable")
     members = free[order].astype(np.int32)
     start = np.searchsorted(index[order], np.arange(index.max() + 2)).astype(np.int32)
-    return aggregate, start, members
+    return aggregate, start, members, cubes
+
+
+def probe_colours(cubes: np.ndarray, reach: int) -> tuple[np.ndarray, np.ndarray]:
+    """Colours of aggregates (cubes (A, 3) int) such that A P, P the translations of all
+    aggregates of one colour, tells each aggregate's coupling to each of them apart: two
+    aggregates of one colour lie more than 2 ``reach`` cubes apart along some axis, and A
+    couples cubes at most ``reach`` apart along each. Returns each aggregate's colour (A,)
+    int32 and, per aggregate and colour, the aggregate of that colour within ``reach`` of
+    it (A, colours) int32, -1 where there is none."""
+    k = 2 * reach + 1
+    colour = (cubes % k) @ np.array([k * k, k, 1])
+    lo = cubes.min(axis=0) if len(cubes) else np.zeros(3, np.int64)
+    extent = cubes.max(axis=0) - lo + 1 if len(cubes) else np.zeros(3, np.int64)
+    grid = np.full(tuple(extent), -1, np.int32)
+    grid[tuple((cubes - lo).T)] = np.arange(len(cubes))
+    partner = np.full((len(cubes), k ** 3), -1, np.int32)
+    for c, shade in enumerate(np.stack(np.unravel_index(np.arange(k ** 3), (k,) * 3), 1)):
+        offset = (shade - cubes) % k
+        offset[offset > reach] -= k
+        at = cubes + offset - lo
+        inside = ((at >= 0) & (at < extent)).all(axis=1)
+        partner[inside, c] = grid[tuple(at[inside].T)]
+    return colour.astype(np.int32), partner
 
 
 class ImplicitSolver(Solver):
@@ -164,11 +188,21 @@ class ImplicitSolver(Solver):
         self._count = wp.zeros(1, dtype=wp.int32, device=d)
         self._going = wp.zeros(1, dtype=wp.int32, device=d)
         self._dt = 0.0  # the step the CG iterations stand for
-        aggregate, start, members = coarse_aggregates(
-            model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0, model.spacing)
+        rest, fixed = model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0
+        for self.coarse_side in COARSE_SIDES:
+            aggregate, start, members, cubes = coarse_aggregates(
+                rest, fixed, model.spacing, self.coarse_side)
+            if len(start) - 1 <= COARSE_MAX:
+                break
         aggregates = len(start) - 1
         self._coarse_size = 3 * aggregates if coarse and \
             COARSE_MIN <= aggregates <= COARSE_MAX else 0
+        # A couples phyxels two neighbour links (support radii) apart: cubes this many
+        longest = float(model.radii.numpy().max()) if model.count else 0.0
+        reach = int(np.floor(2.0 * longest / (self.coarse_side * model.spacing))) + 1
+        colour, self._partner = probe_colours(cubes, reach)
+        self._colour = wp.array(colour if len(colour) else np.zeros(1, np.int32),
+                                dtype=wp.int32, device=d)
         self._aggregate = wp.array(aggregate, dtype=wp.int32, device=d)
         self._members_start = wp.array(start, dtype=wp.int32, device=d)
         self._members = wp.array(members if len(members) else np.zeros(1, np.int32),
@@ -269,22 +303,34 @@ class ImplicitSolver(Solver):
                   outputs=[self._own_dk, self._pair_dk], device=m.device)
 
     def _probe_coarse(self) -> None:
-        """A_c = P^T A P for this step length, column by column, and its inverse (dense, on
-        the host: a few hundred unknowns)."""
+        """A_c = P^T A P for this step length and its inverse (dense, on the host: a few
+        thousand unknowns at most). A product with A per colour and axis
+        (``probe_colours``) gives the columns of every aggregate of that colour at once:
+        81 products for cubes of 4 spacings, where one a column took 4,800 on the 100k
+        block."""
         m = self.model
         size = self._coarse_size
         d = m.device
-        columns = np.empty((size, size))
-        for col in range(size):
-            wp.launch(fill_coarse_probe, dim=m.count, inputs=[self._aggregate, col // 3, col % 3],
-                      outputs=[self._p], device=d)
-            self._apply_matrix(self._p, self._ap)
-            wp.launch(restrict_to_coarse, dim=size // 3,
-                      inputs=[self._ap, self._members_start, self._members],
-                      outputs=[self._coarse_r], device=d)
-            columns[:, col] = self._coarse_r.numpy()
-        coarse = 0.5 * (columns + columns.T)  # symmetric up to float32 round-off
-        self._coarse_inverse.assign(np.linalg.inv(coarse).astype(np.float32))
+        coarse = np.zeros((size, size))
+        rows = np.arange(size // 3)
+        for c in np.unique(self._colour.numpy()[:size // 3]):
+            partner = self._partner[:, c]
+            has = partner >= 0
+            for axis in range(3):
+                wp.launch(fill_coarse_probe, dim=m.count,
+                          inputs=[self._aggregate, self._colour, int(c), axis],
+                          outputs=[self._p], device=d)
+                self._apply_matrix(self._p, self._ap)
+                wp.launch(restrict_to_coarse, dim=size // 3,
+                          inputs=[self._ap, self._members_start, self._members],
+                          outputs=[self._coarse_r], device=d)
+                column = self._coarse_r.numpy().reshape(-1, 3)
+                for row in range(3):
+                    coarse[3 * rows[has] + row, 3 * partner[has] + axis] = column[has, row]
+        coarse = 0.5 * (coarse + coarse.T)  # symmetric up to float32 round-off
+        inverse = np.linalg.inv(coarse)
+        # symmetric, so that apply_coarse_inverse may read it by columns (coalesced)
+        self._coarse_inverse.assign((0.5 * (inverse + inverse.T)).astype(np.float32))
         self._coarse_dt = self._dt
 
     @property

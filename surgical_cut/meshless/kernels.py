@@ -965,14 +965,16 @@ def turn_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.arra
 
 
 @wp.kernel
-def fill_coarse_probe(aggregate: wp.array(dtype=wp.int32), a: int, axis: int,
-                      x: wp.array(dtype=wp.vec3)):
-    """x = the unit translation of aggregate ``a`` along ``axis`` (a column of P), 0
-    elsewhere."""
+def fill_coarse_probe(aggregate: wp.array(dtype=wp.int32), colour: wp.array(dtype=wp.int32),
+                      c: int, axis: int, x: wp.array(dtype=wp.vec3)):
+    """x = the unit translation along ``axis`` of every aggregate of colour ``c`` (a sum of
+    columns of P), 0 elsewhere."""
     j = wp.tid()
     v = wp.vec3(0.0)
-    if aggregate[j] == a:
-        v[axis] = 1.0
+    a = aggregate[j]
+    if a >= 0:
+        if colour[a] == c:
+            v[axis] = 1.0
     x[j] = v
 
 
@@ -993,11 +995,12 @@ def restrict_to_coarse(r: wp.array(dtype=wp.vec3), start: wp.array(dtype=wp.int3
 @wp.kernel
 def apply_coarse_inverse(inverse: wp.array2d(dtype=float), r: wp.array(dtype=float),
                          z: wp.array(dtype=float)):
-    """z = A_c^-1 r, dense (C, C) times (C,)."""
+    """z = A_c^-1 r, dense (C, C) times (C,), the inverse symmetric: read by columns, so
+    that neighbouring threads read neighbouring entries."""
     k = wp.tid()
     s = float(0.0)
     for i in range(r.shape[0]):
-        s += inverse[k, i] * r[i]
+        s += inverse[i, k] * r[i]
     z[k] = s
 
 
