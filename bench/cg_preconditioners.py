@@ -10,7 +10,7 @@ start:
 - ``two-level``: additive, D^-1 r + P (P^T A P)^-1 P^T r, P the translations of aggregates
   of 2 x 2 x 2 phyxels (fixed ones left out), the coarse operator probed from A this frame;
 - ``two-level, stale``: the same with the coarse operator of the first frame, never rebuilt;
-- ``the solver``: its own count (two-level, ``COARSE_SIDE``^3 aggregates, the operator of
+- ``the solver``: its own count (two-level, aggregates of ``COARSE_SIDES``, the operator of
   its first step; its tolerance relative to Jacobi's r.z, see ``implicit``).
 
 Iteration counts only: what an iteration costs is in ``bench.cutting_speed``.

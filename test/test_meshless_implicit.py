@@ -255,18 +255,21 @@ def test_a_body_of_more_aggregates_than_the_coarse_limit_takes_cubes_of_4_then_j
         return ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0)
 
     assert (solver().coarse_side, solver().coarse_size) == (3, 3 * count[3])
-    monkeypatch.setattr(implicit, "COARSE_MAX", count[3] - 1)
+    monkeypatch.setitem(implicit.COARSE_MAX, "cpu", count[3] - 1)
     assert (solver().coarse_side, solver().coarse_size) == (4, 3 * count[4])
-    monkeypatch.setattr(implicit, "COARSE_MAX", count[4] - 1)
+    monkeypatch.setitem(implicit.COARSE_MAX, "cpu", count[4] - 1)
     assert solver().coarse_size == 0
 
 
-def test_the_coarse_operator_probed_a_colour_at_a_time_is_p_t_a_p():
+@pytest.mark.parametrize("cpu_blocks", [False, True])
+def test_the_coarse_operator_probed_a_colour_at_a_time_is_p_t_a_p(monkeypatch, cpu_blocks):
     """A product with A per colour of aggregates and axis gives every column of
     A_c = P^T A P at once: the same operator as a product per column. The bar is long
-    enough for aggregates 7 cubes apart to share a colour."""
+    enough for aggregates 7 cubes apart to share a colour. The coarse solve A_c^-1 P^T r
+    sums by blocks, run here as a GPU's too (``enable_cpu_blocks``)."""
     import warp as wp
 
+    monkeypatch.setattr(wp.config, "enable_cpu_blocks", cpu_blocks)
     scene = block_scene(size=(0.06, 0.008, 0.008), spacing=0.002)
     samples = sample_phyxels(scene)
     x = samples.positions[:, 0]
@@ -293,6 +296,13 @@ def test_the_coarse_operator_probed_a_colour_at_a_time_is_p_t_a_p():
     coarse = 0.5 * (coarse + coarse.T)
     np.testing.assert_allclose(solver._coarse_inverse.numpy() @ coarse,
                                np.eye(solver.coarse_size), atol=1e-4)
+    r = np.random.default_rng(5).normal(size=(model.count, 3))
+    restricted = np.stack([r[aggregate == a].sum(axis=0)
+                           for a in range(solver.coarse_size // 3)]).ravel()
+    solver._coarse_solve(wp.array(r.astype(np.float32), dtype=wp.vec3))
+    np.testing.assert_allclose(solver._coarse_r.numpy(), restricted, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(solver._coarse_z.numpy(), np.linalg.solve(coarse, restricted),
+                               rtol=1e-3, atol=1e-3 * np.abs(solver._coarse_z.numpy()).max())
 
 
 @pytest.mark.parametrize("cpu_blocks", [False, True])

@@ -28,7 +28,7 @@ fresh one after 85 frames of cutting). Jacobi resolves the stiff, local modes an
 the slow, global ones, which the coarse space takes: in the frames after the blade crosses
 a row of phyxels, Jacobi alone took 87 iterations at the p95 of the default scene, 49 now.
 Bodies of fewer than ``COARSE_MIN`` or more than ``COARSE_MAX`` aggregates (about 10k
-phyxels) use Jacobi alone.
+phyxels on a CPU, 110k on a GPU) use Jacobi alone.
 """
 
 from __future__ import annotations
@@ -86,9 +86,15 @@ CHECK_EVERY = 4
 #: Jacobi alone 55.5, on the CPU). Larger cubes are poor: 400 of about 6^3 phyxels took
 #: the 100k block from Jacobi's 82 iterations to 132 (H100).
 COARSE_SIDES = (3, 4)
-#: More aggregates than this and Jacobi works alone: the coarse inverse is dense, (3 C)^2
-#: floats (104 MB at 1700) read once an iteration.
-COARSE_MAX = 1700
+#: More aggregates than this, by device, and Jacobi works alone: the coarse inverse is
+#: dense, (3 C)^2 floats read once an iteration (117 MB at 1800; the 100k block has 1,729
+#: cubes of 4), which a GPU reads in tens of us and a CPU's one thread in tens of ms (the
+#: 29k block's 1,224 cubes of 3 took 33.5 iterations where Jacobi took 55.5, and 2.2 s a
+#: frame where Jacobi took 1.2 s).
+COARSE_MAX = {"cpu": 400, "cuda": 1800}
+#: Threads that sum a row of the coarse inverse, and an aggregate's members.
+COARSE_ROW_BLOCK = 256
+AGGREGATE_BLOCK = 64
 #: Fewer aggregates than this and Jacobi works alone: a coarse space of a few translations
 #: holds no smooth mode the clamped body has (a 60-phyxel block's 2 aggregates made CG
 #: stop 15 % sooner and 1.6x less accurate at the default tolerance).
@@ -189,14 +195,15 @@ class ImplicitSolver(Solver):
         self._going = wp.zeros(1, dtype=wp.int32, device=d)
         self._dt = 0.0  # the step the CG iterations stand for
         rest, fixed = model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0
+        most = COARSE_MAX["cuda" if wp.get_device(d).is_cuda else "cpu"]
         for self.coarse_side in COARSE_SIDES:
             aggregate, start, members, cubes = coarse_aggregates(
                 rest, fixed, model.spacing, self.coarse_side)
-            if len(start) - 1 <= COARSE_MAX:
+            if len(start) - 1 <= most:
                 break
         aggregates = len(start) - 1
-        self._coarse_size = 3 * aggregates if coarse and \
-            COARSE_MIN <= aggregates <= COARSE_MAX else 0
+        self._coarse_size = 3 * aggregates if coarse and COARSE_MIN <= aggregates <= most \
+            else 0
         # A couples phyxels two neighbour links (support radii) apart: cubes this many
         longest = float(model.radii.numpy().max()) if model.count else 0.0
         reach = int(np.floor(2.0 * longest / (self.coarse_side * model.spacing))) + 1
@@ -321,9 +328,7 @@ class ImplicitSolver(Solver):
                           inputs=[self._aggregate, self._colour, int(c), axis],
                           outputs=[self._p], device=d)
                 self._apply_matrix(self._p, self._ap)
-                wp.launch(restrict_to_coarse, dim=size // 3,
-                          inputs=[self._ap, self._members_start, self._members],
-                          outputs=[self._coarse_r], device=d)
+                self._restrict(self._ap)
                 column = self._coarse_r.numpy().reshape(-1, 3)
                 for row in range(3):
                     coarse[3 * rows[has] + row, 3 * partner[has] + axis] = column[has, row]
@@ -343,13 +348,7 @@ class ImplicitSolver(Solver):
         """z += S P A_c^-1 P^T r (and p = z at CG's start) and the new r.z (into CG_RZ at
         the start, else CG_RZ_NEW)."""
         m = self.model
-        d = m.device
-        wp.launch(restrict_to_coarse, dim=self._coarse_size // 3,
-                  inputs=[self._r, self._members_start, self._members],
-                  outputs=[self._coarse_r], device=d)
-        wp.launch(apply_coarse_inverse, dim=self._coarse_size,
-                  inputs=[self._coarse_inverse, self._coarse_r], outputs=[self._coarse_z],
-                  device=d)
+        self._coarse_solve(self._r)
         self._reduce(prolong_coarse_correction,
                      [self._scalars, self._going, int(guarded), int(start), self._coarse_z,
                       self._aggregate, self._normal, self._r, m.count,
@@ -400,6 +399,21 @@ class ImplicitSolver(Solver):
                   inputs=[self._scalars, self._going, self._z], outputs=[self._p], device=d)
         wp.launch(close_conjugate_gradients, dim=1, inputs=[self._scalars, self.max_iterations],
                   outputs=[self._count, self._going, self.counters], device=d)
+
+    def _restrict(self, r: wp.array) -> None:
+        """P^T r into ``_coarse_r``."""
+        wp.launch_tiled(restrict_to_coarse, dim=[self._coarse_size // 3],
+                        inputs=[r, self._members_start, self._members],
+                        outputs=[self._coarse_r], block_dim=AGGREGATE_BLOCK,
+                        device=self.model.device)
+
+    def _coarse_solve(self, r: wp.array) -> None:
+        """A_c^-1 P^T r into ``_coarse_z``."""
+        self._restrict(r)
+        wp.launch_tiled(apply_coarse_inverse, dim=[self._coarse_size],
+                        inputs=[self._coarse_inverse, self._coarse_r],
+                        outputs=[self._coarse_z], block_dim=COARSE_ROW_BLOCK,
+                        device=self.model.device)
 
     def _reduce(self, kernel, inputs: list, outputs: list) -> None:
         """A kernel over the phyxels that sums over its blocks (``accumulate_in_block``):

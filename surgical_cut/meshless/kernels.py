@@ -981,27 +981,29 @@ def fill_coarse_probe(aggregate: wp.array(dtype=wp.int32), colour: wp.array(dtyp
 @wp.kernel
 def restrict_to_coarse(r: wp.array(dtype=wp.vec3), start: wp.array(dtype=wp.int32),
                        members: wp.array(dtype=wp.int32), coarse: wp.array(dtype=float)):
-    """P^T r: each aggregate's sum of its members' r, (3 A,) (a fixed order: no atomics,
-    so the same inputs give the same bits)."""
-    a = wp.tid()
+    """P^T r: each aggregate's sum of its members' r, (3 A,); a block an aggregate, its
+    threads taking every block_dim-th member (``launch_tiled``: dim (A,))."""
+    a, lane = wp.tid()
     s = wp.vec3(0.0)
-    for k in range(start[a], start[a + 1]):
+    for k in range(start[a] + lane, start[a + 1], wp.block_dim()):
         s += r[members[k]]
-    coarse[3 * a + 0] = s[0]
-    coarse[3 * a + 1] = s[1]
-    coarse[3 * a + 2] = s[2]
+    wp.tile_store(coarse, wp.tile_sum(wp.tile(s[0])), offset=3 * a + 0)
+    wp.tile_store(coarse, wp.tile_sum(wp.tile(s[1])), offset=3 * a + 1)
+    wp.tile_store(coarse, wp.tile_sum(wp.tile(s[2])), offset=3 * a + 2)
 
 
 @wp.kernel
 def apply_coarse_inverse(inverse: wp.array2d(dtype=float), r: wp.array(dtype=float),
                          z: wp.array(dtype=float)):
-    """z = A_c^-1 r, dense (C, C) times (C,), the inverse symmetric: read by columns, so
-    that neighbouring threads read neighbouring entries."""
-    k = wp.tid()
+    """z = A_c^-1 r, dense (C, C) times (C,): a block a row, its threads taking every
+    block_dim-th entry, so that they read neighbouring entries (``launch_tiled``: dim
+    (C,)). A thread a row, as before, read one entry at a time over thousands, with a
+    warp or so per multiprocessor to hide the wait."""
+    k, lane = wp.tid()
     s = float(0.0)
-    for i in range(r.shape[0]):
-        s += inverse[i, k] * r[i]
-    z[k] = s
+    for i in range(lane, r.shape[0], wp.block_dim()):
+        s += inverse[k, i] * r[i]
+    wp.tile_store(z, wp.tile_sum(wp.tile(s)), offset=k)
 
 
 @wp.kernel
