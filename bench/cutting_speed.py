@@ -30,6 +30,20 @@ IDLE_FRAMES = 20
 SETTLE_FRAMES = 1200  # at most, for the body to come to rest and sleep
 
 
+#: The scenes of the cutting benches' ``--scenes``: name -> (label, phyxels: None for the
+#: default scene's own).
+SCENES = {"default": ("default scene", None), "100k": ("100k block", 100_000)}
+
+
+def chosen_scenes(text: str, bench: str) -> list[str]:
+    """The names of ``SCENES`` in ``text`` (comma-separated); exits naming them when one
+    is not."""
+    wanted = text.split(",")
+    if not set(wanted) <= set(SCENES):
+        raise SystemExit(f"{bench}: --scenes takes {', '.join(SCENES)}")
+    return wanted
+
+
 def scene_with(phyxels: int | None):
     """The default scene, or its block at about ``phyxels`` phyxels."""
     import yaml
@@ -88,12 +102,9 @@ def main() -> None:
     ap.add_argument("--scenes", default="", help="which of 'default' and '100k', comma-"
                     "separated (default: the default scene, and on a GPU the 100k block too)")
     args, kind = device_bench(ap)
-    known = {"default": ("default scene", None), "100k": ("100k block", 100_000)}
-    wanted = args.scenes.split(",") if args.scenes else \
+    wanted = chosen_scenes(args.scenes, "bench.cutting_speed") if args.scenes else \
         ["default"] + (["100k"] if kind == "cuda" else [])
-    if not set(wanted) <= set(known):
-        raise SystemExit(f"bench.cutting_speed: --scenes takes {', '.join(known)}")
-    scenes = dict(known[w] for w in wanted)
+    scenes = dict(SCENES[w] for w in wanted)
     lines = ["# Cutting frames by stage", "",
              f"Machine: {describe()}; Warp device `{args.device}`. The incision at 20 mm/s, "
              f"{RATE:.0f} Hz poses into {1 / FRAME:.0f} Hz frames, the scene's integrator "

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.cutting_speed import FRAME, RATE, scene_with
+from bench.cutting_speed import FRAME, RATE, SCENES, chosen_scenes, scene_with
 from bench.machine import describe, device_bench, write_doc
 
 #: Launch cost from Python on an H100 [s] (shared/gpu/README.md, measured with this Warp).
@@ -136,10 +136,7 @@ def main() -> None:
                     "comma-separated")
     ap.add_argument("--frames", type=int, default=FRAMES, help="cutting frames per scene")
     args, _ = device_bench(ap)
-    known = {"default": ("default scene", None), "100k": ("100k block", 100_000)}
-    wanted = args.scenes.split(",")
-    if not set(wanted) <= set(known):
-        raise SystemExit(f"bench.frame_overheads: --scenes takes {', '.join(known)}")
+    wanted = chosen_scenes(args.scenes, "bench.frame_overheads")
     lines = ["# What a frame asks of the device, by stage", "",
              f"Machine: {describe()}; Warp device `{args.device}` (the counts are the same on "
              "a GPU: one code path). The incision at 20 mm/s, 1 kHz poses into 60 Hz frames; "
@@ -152,7 +149,7 @@ def main() -> None:
              "|---|---|---|---:|---:|---:|---:|"]
     floors = []
     for name in wanted:
-        label, count = known[name]
+        label, count = SCENES[name]
         result = run(scene_with(count), args.device, args.frames)
         for kind in ("cutting", "idle"):
             frames = result[kind]

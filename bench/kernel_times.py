@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from bench.cutting_speed import FRAME, RATE, scene_with
+from bench.cutting_speed import FRAME, RATE, SCENES, chosen_scenes, scene_with
 from bench.machine import describe, device_bench, write_doc
 
 #: Cutting frames timed per scene, after this many that load the kernels.
@@ -141,10 +141,7 @@ def main() -> None:
                     "comma-separated")
     ap.add_argument("--frames", type=int, default=FRAMES, help="cutting frames timed")
     args, kind = device_bench(ap)
-    known = {"default": ("default scene", None), "100k": ("100k block", 100_000)}
-    wanted = args.scenes.split(",")
-    if not set(wanted) <= set(known):
-        raise SystemExit(f"bench.kernel_times: --scenes takes {', '.join(known)}")
+    wanted = chosen_scenes(args.scenes, "bench.kernel_times")
     how = ("CUDA events around each kernel and copy (`wp.timing_begin`)"
            if kind == "cuda" else "the wall time of each `wp.launch`")
     lines = ["# Device time per kernel while the blade cuts", "",
@@ -154,7 +151,7 @@ def main() -> None:
              f"after the first {WARM_FRAMES}. Regenerate: `.venv/bin/python -m "
              f"bench.kernel_times --device {args.device} --scenes {args.scenes}`.", ""]
     for name in wanted:
-        label, count = known[name]
+        label, count = SCENES[name]
         lines += table(label, run(scene_with(count), args.device, args.frames))
         print("\n".join(lines[-ROWS - 8:]), flush=True)
     write_doc(f"kernel_times-{kind}.md", lines)
