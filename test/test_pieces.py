@@ -41,3 +41,44 @@ def test_a_relabelling_that_finds_the_same_number_of_pieces_keeps_them(sim, monk
     assert stats.pieces == 2 and stats.rigid_pieces == 1 and stats.rigid_phyxels == 1
     assert pieces.piece.numpy()[i] == 0 and (np.delete(pieces.piece.numpy(), i) < 0).all()
     sim.reset()
+
+
+def cut_loose(model, phyxels):
+    """Severs every bond of ``phyxels`` (both ways): each becomes a piece of its own."""
+    base, degree, nb = model.edge_base.numpy(), model.degree.numpy(), model.neighbours.numpy()
+    weights = model.pair_weights.numpy()
+    for i in phyxels:
+        weights[base[i] + model.edge_stride * np.arange(degree[i])] = 0.0
+        weights[np.flatnonzero(nb[:len(weights)] == i)] = 0.0
+    model.pair_weights.assign(weights)
+
+
+def test_new_rigid_pieces_within_the_capacity_keep_the_frames_graph(sim):
+    """Each phyxel cut loose changes the set of rigid pieces; the frame's graph depends on
+    the room for them (``capacity``), not on the set, so ``version`` (the Substepper's key)
+    changes only when that room grows, and the pieces still move rigidly."""
+    from surgical_cut.meshless.pieces import RIGID_CAPACITY
+
+    sim.reset()
+    pieces, m = sim.solver.pieces, sim.model
+    free = np.flatnonzero(m.fixed.numpy() == 0)
+    pieces.update()
+    start, room = pieces.version, pieces.capacity
+    versions, capacities = [], []
+    for k in range(2 * RIGID_CAPACITY + 1):
+        cut_loose(m, [free[3 * k]])
+        assert pieces.update().rigid_pieces == k + 1
+        versions.append(pieces.version)
+        capacities.append(pieces.capacity)
+    assert capacities[-1] == 4 * RIGID_CAPACITY
+    growths = np.cumsum(np.diff([room] + capacities) > 0)
+    assert versions == list(start + growths)
+    assert versions[-1] - start <= 3  # 33 new sets of rigid pieces, at most 3 new graphs
+    for _ in range(3):
+        stats = sim.step(1.0 / 60.0)
+        assert np.isfinite(sim.substepper.state.x.numpy()).all()
+    loose = free[3 * np.arange(2 * RIGID_CAPACITY + 1)]
+    v = sim.substepper.state.v.numpy()[loose]
+    assert (v[:, 2] < 0).all()  # they fall
+    assert stats.solver.substeps == 1
+    sim.reset()

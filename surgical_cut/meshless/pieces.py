@@ -29,6 +29,8 @@ wp.set_module_options({"enable_backward": False})
 #: Pieces of at most this many phyxels move rigidly (an elastic piece needs neighbours
 #: enough for a gradient: four not in a plane, more for the quadratic fit).
 RIGID_PHYXELS = 8
+#: Room for this many rigid pieces at first (doubled when a cut makes more).
+RIGID_CAPACITY = 16
 
 
 @dataclass
@@ -136,8 +138,11 @@ class Pieces:
     """The pieces of one model and the rigid ones' motion.
 
     ``piece`` (N,) int32 on the device: the rigid piece of each phyxel, -1 for elastic ones.
-    ``version`` changes whenever the set of rigid pieces does (a captured frame must be
-    captured again).
+    The rigid pieces' arrays have room for ``capacity`` pieces, which only grows (doubling)
+    and is what a captured frame depends on: ``version`` changes when it grows. A new set of
+    rigid pieces within it is assigned in place, so that the frames after a cut that cuts
+    a phyxel loose still replay their graph (on the 100k block, a new graph a few frames
+    apart: each first frame of a kind runs uncaptured, its CG launch by launch).
     """
 
     def __init__(self, model: Model):
@@ -155,6 +160,7 @@ class Pieces:
         self._moment = wp.zeros(0, dtype=wp.mat33, device=d)
         self._rotation = wp.zeros(0, dtype=wp.mat33, device=d)
         self.rigid_count = 0
+        self.capacity = 0
         self.version = 0
         self.stats = PieceStats(pieces=1 if model.count else 0)
         self._fixed = model.fixed.numpy().copy()  # the scene's clamps, before any parking
@@ -164,8 +170,6 @@ class Pieces:
     def reset(self) -> None:
         """One piece again, nothing rigid or parked."""
         self.piece.fill_(-1)
-        if self.rigid_count:
-            self.version += 1
         self.rigid_count = 0
         if self.parked:
             self.model.fixed.assign(self._fixed)
@@ -253,25 +257,36 @@ class Pieces:
             return
         self.piece.assign(piece)
         self.rigid_count = count
-        self.version += 1
-        if count == 0:
+        if count > self.capacity:
+            self.capacity = max(RIGID_CAPACITY, 1 << (count - 1).bit_length())
+            self.version += 1
+            self._piece_mass = wp.zeros(self.capacity, dtype=float, device=d)
+            self._rest_centre = wp.zeros(self.capacity, dtype=wp.vec3, device=d)
+            self._weighted = wp.zeros(self.capacity, dtype=wp.vec3, device=d)
+            self._moment = wp.zeros(self.capacity, dtype=wp.mat33, device=d)
+            self._rotation = wp.zeros(self.capacity, dtype=wp.mat33, device=d)
+        if self.capacity == 0:
             return
         mass = m.mass.numpy().astype(np.float64)
         rest = m.rest.numpy().astype(np.float64)
         member = piece >= 0
-        piece_mass = np.bincount(piece[member], mass[member], minlength=count)
-        centre = np.stack([np.bincount(piece[member], mass[member] * rest[member, a],
-                                       minlength=count) for a in range(3)], 1)
-        self._piece_mass = wp.array(piece_mass, dtype=float, device=d)
-        self._rest_centre = wp.array(centre / piece_mass[:, None], dtype=wp.vec3, device=d)
-        self._weighted = wp.zeros(count, dtype=wp.vec3, device=d)
-        self._moment = wp.zeros(count, dtype=wp.mat33, device=d)
-        self._rotation = wp.array(np.tile(np.eye(3), (count, 1, 1)), dtype=wp.mat33, device=d)
+        # the slots past ``count`` weigh 1 kg at the origin: no phyxel refers to them
+        piece_mass = np.ones(self.capacity)
+        centre = np.zeros((self.capacity, 3))
+        piece_mass[:count] = np.bincount(piece[member], mass[member], minlength=count)
+        for a in range(3):
+            centre[:count, a] = np.bincount(piece[member], mass[member] * rest[member, a],
+                                            minlength=count) / piece_mass[:count]
+        self._piece_mass.assign(piece_mass)
+        self._rest_centre.assign(centre)
+        self._rotation.assign(np.tile(np.eye(3), (self.capacity, 1, 1)))
 
     def project(self, state: State, dt: float) -> None:
         """Moves the rigid pieces' phyxels of ``state`` onto their best rigid motion; the
-        velocity change is what that move takes over a substep of ``dt`` [s]."""
-        if self.rigid_count == 0:
+        velocity change is what that move takes over a substep of ``dt`` [s]. Nothing
+        before the first rigid piece; from then on, whether or not one is left (so that
+        the frame's graph stands)."""
+        if self.capacity == 0:
             return
         m = self.model
         d = m.device
@@ -283,7 +298,7 @@ class Pieces:
                   inputs=[self.piece, m.mass, state.x, m.rest, self._weighted,
                           self._piece_mass, self._rest_centre],
                   outputs=[self._moment], device=d)
-        wp.launch(fit_piece_rotations, dim=self.rigid_count, inputs=[self._moment],
+        wp.launch(fit_piece_rotations, dim=self.capacity, inputs=[self._moment],
                   outputs=[self._rotation], device=d)
         wp.launch(place_rigid_phyxels, dim=m.count,
                   inputs=[self.piece, m.rest, self._weighted, self._piece_mass,
