@@ -88,9 +88,9 @@ CHECK_EVERY = 4
 COARSE_SIDES = (3, 4)
 #: More aggregates than this, by device, and Jacobi works alone: the coarse inverse is
 #: dense, (3 C)^2 floats read once an iteration (117 MB at 1800; the 100k block has 1,729
-#: cubes of 4), which a GPU reads in tens of us and a CPU's one thread in tens of ms (the
-#: 29k block's 1,224 cubes of 3 took 33.5 iterations where Jacobi took 55.5, and 2.2 s a
-#: frame where Jacobi took 1.2 s).
+#: cubes of 4), which a GPU reads in tens of us and a CPU's one thread in ms: on the CPU,
+#: the 29k block's 585 cubes of 4 took a median of 36 iterations where Jacobi took 49.5,
+#: and 1.27 s a frame where Jacobi took 1.13 s (its first 20 cutting frames, side by side).
 COARSE_MAX = {"cpu": 400, "cuda": 1800}
 #: Threads that sum a row of the coarse inverse, and an aggregate's members.
 COARSE_ROW_BLOCK = 256
