@@ -21,10 +21,11 @@ still one graph with no copy. (Warp's ``warp.optim.linear.cg`` does the same on 
 its tiled dot products take milliseconds each on the CPU.)
 
 The preconditioner is two-level and additive: Jacobi plus a coarse correction
-P A_c^-1 P^T r, P the rigid translations of aggregates of ``COARSE_SIDES``^3 phyxels (the
-fixed ones left out) and A_c = P^T A P, probed from A at the first step of each step length
-(a product with A per colour of aggregates and axis) and kept (``bench/cg_preconditioners.py``: an operator of the first frame does as well as a
-fresh one after 85 frames of cutting). Jacobi resolves the stiff, local modes and leaves
+P A_c^-1 P^T r, P the rigid translations of aggregates, cubes of ``COARSE_SIDES`` phyxel
+spacings (the fixed phyxels left out), and A_c = P^T A P, probed from A at the first step of
+each step length (a product with A per colour of aggregates and axis) and kept
+(``bench/cg_preconditioners.py``: an operator of the first frame does as well as a fresh one
+after 85 frames of cutting). Jacobi resolves the stiff, local modes and leaves
 the slow, global ones, which the coarse space takes: in the frames after the blade crosses
 a row of phyxels, Jacobi alone took 87 iterations at the p95 of the default scene, 49 now.
 Bodies of fewer than ``COARSE_MIN`` or more than ``COARSE_MAX`` aggregates (about 10k
@@ -83,12 +84,13 @@ CHECK_EVERY = 4
 #: Phyxel spacings along each side of a coarse aggregate: the first of these that makes
 #: no more than ``COARSE_MAX`` aggregates. Cubes of 3 do best; of 4, nearly as well (the
 #: block at 29k phyxels, its first 20 cutting frames: a median of 33.5 and 36 iterations,
-#: Jacobi alone 55.5, on the CPU). Larger cubes are poor: 400 of about 6^3 phyxels took
+#: Jacobi alone 49.5, on the CPU). Larger cubes are poor: 400 of about 6^3 phyxels took
 #: the 100k block from Jacobi's 82 iterations to 132 (H100).
 COARSE_SIDES = (3, 4)
 #: More aggregates than this, by device, and Jacobi works alone: the coarse inverse is
 #: dense, (3 C)^2 floats read once an iteration (117 MB at 1800; the 100k block has 1,729
-#: cubes of 4), which a GPU reads in tens of us and a CPU's one thread in ms: on the CPU,
+#: cubes of 4), which a GPU should read in tens of us (not yet timed on one; 1800 is the
+#: 100k block's size, not a measured limit) and a CPU's one thread in ms: on the CPU,
 #: the 29k block's 585 cubes of 4 took a median of 36 iterations where Jacobi took 49.5,
 #: and 1.27 s a frame where Jacobi took 1.13 s (its first 20 cutting frames, side by side).
 COARSE_MAX = {"cpu": 400, "cuda": 1800}
@@ -204,12 +206,13 @@ class ImplicitSolver(Solver):
         aggregates = len(start) - 1
         self._coarse_size = 3 * aggregates if coarse and COARSE_MIN <= aggregates <= most \
             else 0
-        # A couples phyxels two neighbour links (support radii) apart: cubes this many
-        longest = float(model.radii.numpy().max()) if model.count else 0.0
-        reach = int(np.floor(2.0 * longest / (self.coarse_side * model.spacing))) + 1
-        colour, self._partner = probe_colours(cubes, reach)
-        self._colour = wp.array(colour if len(colour) else np.zeros(1, np.int32),
-                                dtype=wp.int32, device=d)
+        colour, self._partner = np.zeros(1, np.int32), np.zeros((0, 0), np.int32)
+        if self._coarse_size:
+            # A couples phyxels two neighbour links (support radii) apart: cubes this many
+            longest = float(model.radii.numpy().max())
+            reach = int(np.floor(2.0 * longest / (self.coarse_side * model.spacing))) + 1
+            colour, self._partner = probe_colours(cubes, reach)
+        self._colour = wp.array(colour, dtype=wp.int32, device=d)
         self._aggregate = wp.array(aggregate, dtype=wp.int32, device=d)
         self._members_start = wp.array(start, dtype=wp.int32, device=d)
         self._members = wp.array(members if len(members) else np.zeros(1, np.int32),
@@ -313,8 +316,8 @@ class ImplicitSolver(Solver):
         """A_c = P^T A P for this step length and its inverse (dense, on the host: a few
         thousand unknowns at most). A product with A per colour and axis
         (``probe_colours``) gives the columns of every aggregate of that colour at once:
-        81 products for cubes of 4 spacings, where one a column took 4,800 on the 100k
-        block."""
+        375 products on the 100k block (125 colours of its cubes of 4, support radii up to
+        3 spacings), where one a column took 5,187."""
         m = self.model
         size = self._coarse_size
         d = m.device

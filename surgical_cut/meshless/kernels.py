@@ -997,8 +997,8 @@ def apply_coarse_inverse(inverse: wp.array2d(dtype=float), r: wp.array(dtype=flo
                          z: wp.array(dtype=float)):
     """z = A_c^-1 r, dense (C, C) times (C,): a block a row, its threads taking every
     block_dim-th entry, so that they read neighbouring entries (``launch_tiled``: dim
-    (C,)). A thread a row, as before, read one entry at a time over thousands, with a
-    warp or so per multiprocessor to hide the wait."""
+    (C,)): a thread a row would read one entry at a time over thousands, with a warp or so
+    per multiprocessor to hide the wait."""
     k, lane = wp.tid()
     s = float(0.0)
     for i in range(lane, r.shape[0], wp.block_dim()):
