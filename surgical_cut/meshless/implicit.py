@@ -94,9 +94,6 @@ COARSE_SIDES = (3, 4)
 #: the 29k block's 585 cubes of 4 took a median of 36 iterations where Jacobi took 49.5,
 #: and 1.27 s a frame where Jacobi took 1.13 s (its first 20 cutting frames, side by side).
 COARSE_MAX = {"cpu": 400, "cuda": 1800}
-#: Threads that sum a row of the coarse inverse, and an aggregate's members.
-COARSE_ROW_BLOCK = 256
-AGGREGATE_BLOCK = 64
 #: Fewer aggregates than this and Jacobi works alone: a coarse space of a few translations
 #: holds no smooth mode the clamped body has (a 60-phyxel block's 2 aggregates made CG
 #: stop 15 % sooner and 1.6x less accurate at the default tolerance).
@@ -404,10 +401,12 @@ class ImplicitSolver(Solver):
                   outputs=[self._count, self._going, self.counters], device=d)
 
     def _restrict(self, r: wp.array) -> None:
-        """P^T r into ``_coarse_r``."""
+        """P^T r into ``_coarse_r``. Its blocks are as wide as the other summing kernels'
+        though an aggregate has 64 members at most: Warp builds a module once per block
+        width."""
         wp.launch_tiled(restrict_to_coarse, dim=[self._coarse_size // 3],
                         inputs=[r, self._members_start, self._members],
-                        outputs=[self._coarse_r], block_dim=AGGREGATE_BLOCK,
+                        outputs=[self._coarse_r], block_dim=REDUCE_BLOCK,
                         device=self.model.device)
 
     def _coarse_solve(self, r: wp.array) -> None:
@@ -415,7 +414,7 @@ class ImplicitSolver(Solver):
         self._restrict(r)
         wp.launch_tiled(apply_coarse_inverse, dim=[self._coarse_size],
                         inputs=[self._coarse_inverse, self._coarse_r],
-                        outputs=[self._coarse_z], block_dim=COARSE_ROW_BLOCK,
+                        outputs=[self._coarse_z], block_dim=REDUCE_BLOCK,
                         device=self.model.device)
 
     def _reduce(self, kernel, inputs: list, outputs: list) -> None:

@@ -626,7 +626,8 @@ def pack_frame_record(counters: wp.array(dtype=wp.int32), wrench: wp.array(dtype
 # -- the implicit step (``implicit.py``): backward Euler, one Newton step, solved by CG ------
 
 
-#: Threads of a block in the kernels that sum over it (``accumulate_in_block``).
+#: Threads of a block in the kernels that sum over it (``accumulate_in_block``, the
+#: coarse space's ``launch_tiled`` kernels): one width, as Warp builds a module per width.
 REDUCE_BLOCK = 256
 
 
