@@ -310,7 +310,8 @@ def test_the_matrix_product_sums_x_dot_ax_over_every_phyxel_by_blocks(cloud, mon
                                                                       cpu_blocks):
     # the dot products of CG are by-products of the kernels that make a vector, summed a
     # block at a time; the blocks of 256 threads of a GPU also run on the CPU with
-    # enable_cpu_blocks, where the last block is part empty (the cloud is not 256 k phyxels)
+    # enable_cpu_blocks, where the last block is part empty (the cloud's count is not a
+    # multiple of 256)
     import warp as wp
 
     from surgical_cut.meshless.kernels import CG_PAP, REDUCE_BLOCK
