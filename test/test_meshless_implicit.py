@@ -328,3 +328,28 @@ def test_the_matrix_product_sums_x_dot_ax_over_every_phyxel_by_blocks(cloud, mon
     solver._apply_matrix(x, ax, CG_PAP)
     expected = np.sum(x.numpy().astype(np.float64) * ax.numpy().astype(np.float64))
     assert solver._scalars.numpy()[CG_PAP] == pytest.approx(expected, rel=1e-6)
+
+
+def test_phyxels_fixed_after_the_coarse_space_was_made_stay_out_of_cg():
+    """A piece parked after the aggregates were made (its phyxels fixed): the coarse
+    correction must not reach them, where A's identity rows would make it unsymmetric.
+    When it did, a clamped block with its middle slice fixed took 475 iterations over the
+    next 5 frames with the coarse space against Jacobi's 68; now no more than Jacobi's."""
+    def iterations(coarse):
+        model, _ = clamped_block(spacing=0.002, damping=30.0)
+        solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0, coarse=coarse)
+        stepper = Substepper(solver, use_graphs=False)
+        for _ in range(3):
+            stepper.frame(Control("cpu"), 1 / 60)
+        fixed = model.fixed.numpy().copy()
+        x = model.rest.numpy()[:, 0]
+        parked = (np.abs(x - np.median(x)) < 0.0015) & (fixed == 0)
+        fixed[parked] = 1
+        model.fixed.assign(fixed)
+        count = sum(stepper.frame(Control("cpu"), 1 / 60).iterations for _ in range(5))
+        assert parked.sum() > 0 and not np.abs(solver._dv.numpy()[parked]).any()
+        return count, solver.coarse_size
+
+    (two_level, size), (jacobi, _) = iterations(True), iterations(False)
+    assert size > 0
+    assert two_level <= jacobi

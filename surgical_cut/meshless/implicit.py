@@ -325,7 +325,7 @@ class ImplicitSolver(Solver):
             has = partner >= 0
             for axis in range(3):
                 wp.launch(fill_coarse_probe, dim=m.count,
-                          inputs=[self._aggregate, self._colour, int(c), axis],
+                          inputs=[self._aggregate, self._colour, m.fixed, int(c), axis],
                           outputs=[self._p], device=d)
                 self._apply_matrix(self._p, self._ap)
                 self._restrict(self._ap)
@@ -351,7 +351,7 @@ class ImplicitSolver(Solver):
         self._coarse_solve(self._r)
         self._reduce(prolong_coarse_correction,
                      [self._scalars, self._going, int(guarded), int(start), self._coarse_z,
-                      self._aggregate, self._normal, self._r, m.count,
+                      self._aggregate, m.fixed, self._normal, self._r, m.count,
                       CG_RZ if start else CG_RZ_NEW],
                      [self._z, self._p])
 

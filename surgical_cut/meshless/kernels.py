@@ -967,13 +967,15 @@ def turn_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.arra
 
 @wp.kernel
 def fill_coarse_probe(aggregate: wp.array(dtype=wp.int32), colour: wp.array(dtype=wp.int32),
-                      c: int, axis: int, x: wp.array(dtype=wp.vec3)):
+                      fixed: wp.array(dtype=wp.int32), c: int, axis: int,
+                      x: wp.array(dtype=wp.vec3)):
     """x = the unit translation along ``axis`` of every aggregate of colour ``c`` (a sum of
-    columns of P), 0 elsewhere."""
+    columns of P), 0 elsewhere and on fixed phyxels (those parked since the aggregates
+    were made)."""
     j = wp.tid()
     v = wp.vec3(0.0)
     a = aggregate[j]
-    if a >= 0:
+    if a >= 0 and fixed[j] == 0:
         if colour[a] == c:
             v[axis] = 1.0
     x[j] = v
@@ -1011,18 +1013,21 @@ def apply_coarse_inverse(inverse: wp.array2d(dtype=float), r: wp.array(dtype=flo
 def prolong_coarse_correction(scalars: wp.array(dtype=wp.float64),
                               going: wp.array(dtype=wp.int32), guarded: int, also_p: int,
                               coarse: wp.array(dtype=float), aggregate: wp.array(dtype=wp.int32),
+                              fixed: wp.array(dtype=wp.int32),
                               normal: wp.array(dtype=wp.vec3), r: wp.array(dtype=wp.vec3),
                               count: int, dot_slot: int, z: wp.array(dtype=wp.vec3),
                               p: wp.array(dtype=wp.vec3)):
     """z += S P z_c (S the contact filter), and p = z when ``also_p`` (CG's start), and the
     new r.z into scalars[dot_slot]; when ``guarded``, nothing where
-    ``step_conjugate_gradients`` did nothing. Over whole blocks of ``REDUCE_BLOCK``
+    ``step_conjugate_gradients`` did nothing. Fixed phyxels get no correction: a piece
+    parked after the aggregates were made stays out of CG's search directions, where A's
+    identity rows for it would make A unsymmetric. Over whole blocks of ``REDUCE_BLOCK``
     (``accumulate_in_block``)."""
     j = wp.tid()
     part = wp.float64(0.0)
     if j < count and (guarded == 0 or (going[0] != 0 and scalars[CG_PAP] > wp.float64(0.0))):
         a = aggregate[j]
-        if a >= 0:
+        if a >= 0 and fixed[j] == 0:
             c = wp.vec3(coarse[3 * a + 0], coarse[3 * a + 1], coarse[3 * a + 2])
             z[j] = z[j] + compute_filtered(c, normal[j])
         if also_p != 0:
