@@ -179,7 +179,8 @@ class ImplicitSolver(Solver):
         self._stress = wp.zeros(n, dtype=wp.mat33, device=d)
         self._cofactor = wp.zeros(n, dtype=wp.mat33, device=d)
         self._own_dk = wp.zeros(n, dtype=wp.vec3, device=d)
-        self._pair_dk = wp.zeros(max(model.edge_slots, 1), dtype=wp.vec3, device=d)
+        self._stress_dk = wp.zeros(n, dtype=wp.mat33, device=d)
+        self._gradient_dk = wp.zeros(n, dtype=wp.mat33, device=d)
         self._rhs = wp.zeros(n, dtype=wp.vec3, device=d)
         self._dv = wp.zeros(n, dtype=wp.vec3, device=d)
         self._r = wp.zeros(n, dtype=wp.vec3, device=d)
@@ -255,9 +256,11 @@ class ImplicitSolver(Solver):
             self._probe_coarse()
         self._stiffness(state_in.v)
         wp.launch(compute_implicit_rhs, dim=m.count,
-                  inputs=[state_in.v, m.mass, m.fixed, self.own_force, self.pair_force,
-                          self._own_dk, self._pair_dk, m.rev_base, m.rev_degree, m.edge_stride,
-                          m.rev_edge, self.gravity, self.damping, dt],
+                  inputs=[state_in.v, m.rest, m.mass, m.fixed, m.elastic_volume, m.ks,
+                          self.own_force, self.pair_force, self._own_dk, self._stress_dk,
+                          self._gradient_dk, m.rev_base, m.rev_degree, m.edge_stride,
+                          m.rev_edge, m.rev_owner, m.rev_d, m.rev_c, self.gravity,
+                          self.damping, dt],
                   outputs=[self._rhs], device=d)
         wp.launch(compute_implicit_diagonal, dim=m.count,
                   inputs=[m.d, m.d_sum, m.mass, m.fixed, m.rev_base, m.rev_degree,
@@ -286,10 +289,7 @@ class ImplicitSolver(Solver):
         p = wp.array(np.asarray(p, np.float32), dtype=wp.vec3, device=m.device)
         self._stiffness(p)
         out = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
-        self._reduce(apply_implicit_matrix,
-                     [p, m.mass, m.fixed, self._own_dk, self._pair_dk, m.rev_base,
-                      m.rev_degree, m.edge_stride, m.rev_edge, 0.0, 1.0, m.count, -1],
-                     [out, self._scalars])
+        self._gather(p, out, 0.0, 1.0, -1)
         return out.numpy().astype(np.float64)
 
     def _tangents(self, x: wp.array, plastic: wp.array) -> None:
@@ -301,13 +301,14 @@ class ImplicitSolver(Solver):
                   outputs=[self._deformation, self._stress, self._cofactor], device=m.device)
 
     def _stiffness(self, p: wp.array) -> None:
-        """-K p in the force layout (own, pair) into ``_own_dk``/``_pair_dk``."""
+        """-K p as each phyxel's own term and the matrices of its pair terms
+        (``apply_phyxel_stiffness``) into ``_own_dk``, ``_stress_dk``, ``_gradient_dk``."""
         m = self.model
         wp.launch(apply_phyxel_stiffness, dim=m.count,
                   inputs=[m.rest, p, m.edge_base, m.degree, m.edge_stride, m.neighbours, m.d,
                           m.d_sum, m.c, m.c_moment, m.c_sum, m.elastic_volume, m.lam_stvk,
                           m.mu, m.kv, m.ks, self._deformation, self._stress, self._cofactor],
-                  outputs=[self._own_dk, self._pair_dk], device=m.device)
+                  outputs=[self._own_dk, self._stress_dk, self._gradient_dk], device=m.device)
 
     def _probe_coarse(self) -> None:
         """A_c = P^T A P for this step length and its inverse (dense, on the host: a few
@@ -427,10 +428,16 @@ class ImplicitSolver(Solver):
     def _apply_matrix(self, x: wp.array, out: wp.array, dot_slot: int = -1) -> None:
         """out = A x, A = M (1 + c dt) + dt^2 K [kg]; x.A x into scalars[dot_slot] when
         that is >= 0."""
-        m = self.model
         self._stiffness(x)
+        self._gather(x, out, 1.0 + self.damping * self._dt, self._dt * self._dt, dot_slot)
+
+    def _gather(self, x: wp.array, out: wp.array, mass_scale: float, dt2: float,
+                dot_slot: int) -> None:
+        """out = mass_scale M x + dt2 K x from ``_stiffness(x)`` (``apply_implicit_matrix``)."""
+        m = self.model
         self._reduce(apply_implicit_matrix,
-                     [x, m.mass, m.fixed, self._own_dk, self._pair_dk, m.rev_base,
-                      m.rev_degree, m.edge_stride, m.rev_edge, 1.0 + self.damping * self._dt,
-                      self._dt * self._dt, m.count, dot_slot],
+                     [x, m.rest, m.mass, m.fixed, m.elastic_volume, m.ks, self._own_dk,
+                      self._stress_dk, self._gradient_dk, m.rev_base, m.rev_degree,
+                      m.edge_stride, m.rev_owner, m.rev_d, m.rev_c, mass_scale, dt2, m.count,
+                      dot_slot],
                      [out, self._scalars])

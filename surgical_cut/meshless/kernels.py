@@ -332,6 +332,18 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
 
 
 @wp.kernel
+def copy_reverse_rows(rev_edge: wp.array(dtype=wp.int32), d: wp.array(dtype=wp.vec3),
+                      c: wp.array(dtype=float), rev_d: wp.array(dtype=wp.vec3),
+                      rev_c: wp.array(dtype=float)):
+    """d [1/m] and c [1/m^2] of each reverse-row slot's edge, in reverse-row order (a slot
+    past a row's end copies edge 0's: never read)."""
+    s = wp.tid()
+    k = rev_edge[s]
+    rev_d[s] = d[k]
+    rev_c[s] = c[k]
+
+
+@wp.kernel
 def compute_phyxel_forces(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
                           base: wp.array(dtype=wp.int32),
                           degree: wp.array(dtype=wp.int32), stride: int,
@@ -688,14 +700,16 @@ def apply_phyxel_stiffness(rest: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.v
                            stress: wp.array(dtype=wp.mat33),
                            cofactor: wp.array(dtype=wp.mat33),
                            own_force: wp.array(dtype=wp.vec3),
-                           pair_force: wp.array(dtype=wp.vec3)):
-    """The force change [N] of a displacement change ``p`` [m] (df = -K p), in the layout of
-    ``compute_phyxel_forces`` (own term, pair terms the neighbours receive negated): its
-    formulas with each quantity replaced by its derivative along p, with the frozen
-    tangents of ``compute_phyxel_tangents``:
+                           stress_change: wp.array(dtype=wp.mat33),
+                           gradient_change: wp.array(dtype=wp.mat33)):
+    """The force change [N] of a displacement change ``p`` [m] (df = -K p): each phyxel's
+    own term, and the two matrices its pair terms are made of (``compute_gathered_stiffness``
+    makes them where they are received, so that no per-pair array is written): the formulas
+    of ``compute_phyxel_forces`` with each quantity replaced by its derivative along p, with
+    the frozen tangents of ``compute_phyxel_tangents``:
     dD = sum_j (p_j - p_i) d_ij^T, dE = sym(F^T dD), dP = dD S+ + F ((lam - kv) tr dE I +
     2 mu dE) + kv (cof F : dD) cof F; the stabilisation term is quadratic, its derivative
-    exact."""
+    exact. ``stress_change`` [N m] is vol_i (dP - dG), ``gradient_change`` [-] dD."""
     i = wp.tid()
     pi = p[i]
     grad = wp.mat33(0.0)
@@ -716,10 +730,33 @@ def apply_phyxel_stiffness(rest: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.v
     ksv = ks * volume[i]
     sv -= ksv * (moment - grad * c_moment[i])
     own_force[i] = sv * d_sum[i] + ksv * (moved - grad * c_sum[i])
-    for slot in range(degree[i]):
-        k = base[i] + slot * stride
-        nb = neighbours[k]
-        pair_force[k] = sv * d[k] + (ksv * c[k]) * (p[nb] - pi - grad * (rest[nb] - rest[i]))
+    stress_change[i] = sv
+    gradient_change[i] = grad
+
+
+@wp.func
+def compute_gathered_stiffness(j: int, rest: wp.array(dtype=wp.vec3),
+                               p: wp.array(dtype=wp.vec3), volume: wp.array(dtype=float),
+                               ks: float, own_force: wp.array(dtype=wp.vec3),
+                               stress_change: wp.array(dtype=wp.mat33),
+                               gradient_change: wp.array(dtype=wp.mat33),
+                               rev_base: wp.array(dtype=wp.int32),
+                               rev_degree: wp.array(dtype=wp.int32), stride: int,
+                               rev_owner: wp.array(dtype=wp.int32),
+                               rev_d: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float)):
+    """Phyxel j's force change [N] (-K p)_j from ``apply_phyxel_stiffness``: its own term
+    less the pair term of each row i listing it, vol_i (dP - dG)_i d_ij + vol_i ks c_ij
+    (p_j - p_i - dD_i x_ij), made here from the reverse rows' copies of d and c (read in
+    the order they are stored, where a per-pair force would be read scattered)."""
+    force = own_force[j]
+    pj = p[j]
+    xj = rest[j]
+    for slot in range(rev_degree[j]):
+        s = rev_base[j] + slot * stride
+        i = rev_owner[s]
+        e = pj - p[i] - gradient_change[i] * (xj - rest[i])
+        force -= stress_change[i] * rev_d[s] + (ks * volume[i] * rev_c[s]) * e
+    return force
 
 
 @wp.func
@@ -736,49 +773,62 @@ def compute_gathered_force(j: int, own_force: wp.array(dtype=wp.vec3),
 
 
 @wp.kernel
-def apply_implicit_matrix(x: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float),
-                          fixed: wp.array(dtype=wp.int32), own_force: wp.array(dtype=wp.vec3),
-                          pair_force: wp.array(dtype=wp.vec3),
+def apply_implicit_matrix(x: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec3),
+                          mass: wp.array(dtype=float), fixed: wp.array(dtype=wp.int32),
+                          volume: wp.array(dtype=float), ks: float,
+                          own_force: wp.array(dtype=wp.vec3),
+                          stress_change: wp.array(dtype=wp.mat33),
+                          gradient_change: wp.array(dtype=wp.mat33),
                           rev_base: wp.array(dtype=wp.int32),
                           rev_degree: wp.array(dtype=wp.int32), stride: int,
-                          rev_edge: wp.array(dtype=wp.int32), mass_scale: float, dt2: float,
+                          rev_owner: wp.array(dtype=wp.int32), rev_d: wp.array(dtype=wp.vec3),
+                          rev_c: wp.array(dtype=float), mass_scale: float, dt2: float,
                           count: int, dot_slot: int, z: wp.array(dtype=wp.vec3),
                           scalars: wp.array(dtype=wp.float64)):
     """z = A x with A = mass_scale M + dt2 K (the stiffness part: -df from
-    ``apply_phyxel_stiffness`` of x, gathered here); identity rows for fixed phyxels.
-    With ``dot_slot`` >= 0, also scalars[dot_slot] += x . z (``accumulate_in_block``: launch
-    with ``count`` padded to whole blocks)."""
+    ``apply_phyxel_stiffness`` of x, gathered here by ``compute_gathered_stiffness``);
+    identity rows for fixed phyxels. With ``dot_slot`` >= 0, also scalars[dot_slot] +=
+    x . z (``accumulate_in_block``: launch with ``count`` padded to whole blocks)."""
     j = wp.tid()
     part = wp.float64(0.0)
     if j < count:
         if fixed[j] != 0:
             z[j] = x[j]
         else:
-            z[j] = (mass_scale * mass[j]) * x[j] - dt2 * compute_gathered_force(
-                j, own_force, pair_force, rev_base, rev_degree, stride, rev_edge)
+            z[j] = (mass_scale * mass[j]) * x[j] - dt2 * compute_gathered_stiffness(
+                j, rest, x, volume, ks, own_force, stress_change, gradient_change, rev_base,
+                rev_degree, stride, rev_owner, rev_d, rev_c)
         part = wp.float64(wp.dot(x[j], z[j]))
     if dot_slot >= 0:
         accumulate_in_block(part, scalars, dot_slot)
 
 
 @wp.kernel
-def compute_implicit_rhs(v: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float),
-                         fixed: wp.array(dtype=wp.int32), own_force: wp.array(dtype=wp.vec3),
+def compute_implicit_rhs(v: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec3),
+                         mass: wp.array(dtype=float), fixed: wp.array(dtype=wp.int32),
+                         volume: wp.array(dtype=float), ks: float,
+                         own_force: wp.array(dtype=wp.vec3),
                          pair_force: wp.array(dtype=wp.vec3), own_kv: wp.array(dtype=wp.vec3),
-                         pair_kv: wp.array(dtype=wp.vec3), rev_base: wp.array(dtype=wp.int32),
+                         stress_kv: wp.array(dtype=wp.mat33),
+                         gradient_kv: wp.array(dtype=wp.mat33),
+                         rev_base: wp.array(dtype=wp.int32),
                          rev_degree: wp.array(dtype=wp.int32), stride: int,
-                         rev_edge: wp.array(dtype=wp.int32), gravity: wp.vec3, damping: float,
+                         rev_edge: wp.array(dtype=wp.int32),
+                         rev_owner: wp.array(dtype=wp.int32), rev_d: wp.array(dtype=wp.vec3),
+                         rev_c: wp.array(dtype=float), gravity: wp.vec3, damping: float,
                          dt: float, rhs: wp.array(dtype=wp.vec3)):
     """b = dt (f + M g - c M v) - dt^2 K v [N s]: backward Euler's
-    (M (1 + c dt) + dt^2 K) dv = b linearised at the step's start (``own_kv``/``pair_kv``
-    hold -K v in the force layout); 0 for fixed phyxels."""
+    (M (1 + c dt) + dt^2 K) dv = b linearised at the step's start (``own_kv``,
+    ``stress_kv``, ``gradient_kv``: ``apply_phyxel_stiffness`` of v); 0 for fixed
+    phyxels."""
     j = wp.tid()
     if fixed[j] != 0:
         rhs[j] = wp.vec3(0.0)
         return
     m = mass[j]
     f = compute_gathered_force(j, own_force, pair_force, rev_base, rev_degree, stride, rev_edge)
-    kv = compute_gathered_force(j, own_kv, pair_kv, rev_base, rev_degree, stride, rev_edge)
+    kv = compute_gathered_stiffness(j, rest, v, volume, ks, own_kv, stress_kv, gradient_kv,
+                                    rev_base, rev_degree, stride, rev_owner, rev_d, rev_c)
     rhs[j] = dt * (f + m * gravity - (damping * m) * v[j]) + (dt * dt) * kv
 
 

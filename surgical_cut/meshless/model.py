@@ -10,7 +10,7 @@ import warp as wp
 
 from ..scene import Material
 from .kernels import (MAX_SUPPORT_POINTS, compute_mls_matrices, compute_support_radii,
-                      count_neighbours, fill_neighbours)
+                      copy_reverse_rows, count_neighbours, fill_neighbours)
 from .sampling import PhyxelSamples
 
 __all__ = ["Model", "State", "Neighbourhoods", "find_neighbourhoods", "hash_grid"]
@@ -137,7 +137,9 @@ class Model:
     with ``d_sum`` (N,) vec3 and the rest moments
     ``c_moment`` (N,) mat33 and ``c_sum`` (N,) vec3 of ``c``. Reverse rows (the
     edge slots of the rows that list each phyxel) ``rev_base``, ``rev_degree`` (N,) and
-    ``rev_edge`` in the same layout; ``twin_slot`` (S,) the slot of each pair in the other
+    ``rev_edge`` in the same layout, with each slot's ``rev_owner`` (the row's phyxel) and
+    copies ``rev_d``, ``rev_c`` of its edge's d and c (the implicit solver's stiffness
+    gather reads them in order); ``twin_slot`` (S,) the slot of each pair in the other
     phyxel's row (-1: not listed there). ``edge_count`` real edges, ``edge_slots`` S >= it.
     Material: ``lam_stvk``, ``mu``, ``kv``, ``ks`` [Pa] and the plasticity numbers.
 
@@ -232,6 +234,9 @@ class Model:
         self.rev_base = wp.array(base, dtype=wp.int32, device=d)
         self.rev_degree = wp.array(counts.astype(np.int32), dtype=wp.int32, device=d)
         self.rev_edge = wp.array(rev_edge, dtype=wp.int32, device=d)
+        self.rev_owner = wp.array(self.slot_owner.numpy()[rev_edge], dtype=wp.int32, device=d)
+        self.rev_d = wp.zeros(len(rev_edge), dtype=wp.vec3, device=d)
+        self.rev_c = wp.zeros(len(rev_edge), dtype=float, device=d)
 
     def _twins(self, owners: np.ndarray, targets: np.ndarray, slots: np.ndarray) -> None:
         """``twin_slot`` (S,) int32: the slot of the same pair in the other phyxel's row, -1
@@ -264,6 +269,9 @@ class Model:
                       outputs=[self.d, self.d_sum, self.c, self.c_moment, self.c_sum,
                                self._basis, self.elastic_volume, self.stiffness,
                                self.stiffness_cap, self._rest_stiffness], device=self.device)
+            wp.launch(copy_reverse_rows, dim=len(self.rev_edge),
+                      inputs=[self.rev_edge, self.d, self.c], outputs=[self.rev_d, self.rev_c],
+                      device=self.device)
 
     # counted when asked: a refit after a cut reads nothing back from the device
     @property
