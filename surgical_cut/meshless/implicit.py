@@ -216,8 +216,9 @@ class ImplicitSolver(Solver):
         self._members = wp.array(members if len(members) else np.zeros(1, np.int32),
                                  dtype=wp.int32, device=d)
         c = max(self._coarse_size, 1)
-        self._coarse_inverse = wp.zeros((c, c), dtype=float, device=d)
-        self._coarse_r = wp.zeros(c, dtype=float, device=d)
+        quads = -(-c // 4)  # the inverse's rows in fours (apply_coarse_inverse)
+        self._coarse_inverse = wp.zeros((c, quads), dtype=wp.vec4, device=d)
+        self._coarse_r = wp.zeros(4 * quads, dtype=float, device=d)
         self._coarse_z = wp.zeros(c, dtype=float, device=d)
         self._coarse_dt: float | None = None  # the step length A_c was probed for
         #: P-wave modulus [Pa], for the preconditioner's estimate of K's diagonal
@@ -330,13 +331,15 @@ class ImplicitSolver(Solver):
                           outputs=[self._p], device=d)
                 self._apply_matrix(self._p, self._ap)
                 self._restrict(self._ap)
-                column = self._coarse_r.numpy().reshape(-1, 3)
+                column = self._coarse_r.numpy()[:size].reshape(-1, 3)
                 for row in range(3):
                     coarse[3 * rows[has] + row, 3 * partner[has] + axis] = column[has, row]
         coarse = 0.5 * (coarse + coarse.T)  # symmetric up to float32 round-off
         inverse = np.linalg.inv(coarse)
-        # symmetric, so that apply_coarse_inverse may read it by columns (coalesced)
-        self._coarse_inverse.assign((0.5 * (inverse + inverse.T)).astype(np.float32))
+        inverse = 0.5 * (inverse + inverse.T)  # a symmetric preconditioner, for CG
+        padded = np.zeros((size, 4 * self._coarse_inverse.shape[1]), np.float32)
+        padded[:, :size] = inverse
+        self._coarse_inverse.assign(padded.reshape(size, -1, 4))
         self._coarse_dt = self._dt
 
     @property

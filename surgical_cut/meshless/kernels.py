@@ -735,6 +735,20 @@ def apply_phyxel_stiffness(rest: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.v
 
 
 @wp.func
+def compute_received_stiffness(s: int, pj: wp.vec3, xj: wp.vec3, rest: wp.array(dtype=wp.vec3),
+                               p: wp.array(dtype=wp.vec3), volume: wp.array(dtype=float),
+                               ks: float, stress_change: wp.array(dtype=wp.mat33),
+                               gradient_change: wp.array(dtype=wp.mat33),
+                               rev_owner: wp.array(dtype=wp.int32),
+                               rev_d: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float)):
+    """The pair term [N] of reverse-row slot ``s`` (row i listing j): vol_i (dP - dG)_i d_ij
+    + vol_i ks c_ij (p_j - p_i - dD_i x_ij)."""
+    i = rev_owner[s]
+    e = pj - p[i] - gradient_change[i] * (xj - rest[i])
+    return stress_change[i] * rev_d[s] + (ks * volume[i] * rev_c[s]) * e
+
+
+@wp.func
 def compute_gathered_stiffness(j: int, rest: wp.array(dtype=wp.vec3),
                                p: wp.array(dtype=wp.vec3), volume: wp.array(dtype=float),
                                ks: float, own_force: wp.array(dtype=wp.vec3),
@@ -745,17 +759,25 @@ def compute_gathered_stiffness(j: int, rest: wp.array(dtype=wp.vec3),
                                rev_owner: wp.array(dtype=wp.int32),
                                rev_d: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float)):
     """Phyxel j's force change [N] (-K p)_j from ``apply_phyxel_stiffness``: its own term
-    less the pair term of each row i listing it, vol_i (dP - dG)_i d_ij + vol_i ks c_ij
-    (p_j - p_i - dD_i x_ij), made here from the reverse rows' copies of d and c (read in
-    the order they are stored, where a per-pair force would be read scattered)."""
+    less the pair term of each row listing it (``compute_received_stiffness``), made here
+    from the reverse rows' copies of d and c (read in the order they are stored, where a
+    per-pair force would be read scattered). Two slots a turn: a GPU's threads are few at
+    100k phyxels (a few warps a scheduler), and two independent chains of reads wait
+    together."""
     force = own_force[j]
     pj = p[j]
     xj = rest[j]
-    for slot in range(rev_degree[j]):
-        s = rev_base[j] + slot * stride
-        i = rev_owner[s]
-        e = pj - p[i] - gradient_change[i] * (xj - rest[i])
-        force -= stress_change[i] * rev_d[s] + (ks * volume[i] * rev_c[s]) * e
+    n = rev_degree[j]
+    s = rev_base[j]
+    for _ in range(n // 2):
+        force -= compute_received_stiffness(s, pj, xj, rest, p, volume, ks, stress_change,
+                                            gradient_change, rev_owner, rev_d, rev_c) + \
+            compute_received_stiffness(s + stride, pj, xj, rest, p, volume, ks, stress_change,
+                                       gradient_change, rev_owner, rev_d, rev_c)
+        s += 2 * stride
+    if n % 2 == 1:
+        force -= compute_received_stiffness(s, pj, xj, rest, p, volume, ks, stress_change,
+                                            gradient_change, rev_owner, rev_d, rev_c)
     return force
 
 
@@ -1046,16 +1068,19 @@ def restrict_to_coarse(r: wp.array(dtype=wp.vec3), start: wp.array(dtype=wp.int3
 
 
 @wp.kernel
-def apply_coarse_inverse(inverse: wp.array2d(dtype=float), r: wp.array(dtype=float),
+def apply_coarse_inverse(inverse: wp.array2d(dtype=wp.vec4), r: wp.array(dtype=float),
                          z: wp.array(dtype=float)):
-    """z = A_c^-1 r, dense (C, C) times (C,): a block a row, its threads taking every
-    block_dim-th entry, so that they read neighbouring entries (``launch_tiled``: dim
-    (C,)): a thread a row would read one entry at a time over thousands, with a warp or so
-    per multiprocessor to hide the wait."""
+    """z = A_c^-1 r, dense (C, C) times (C,), the rows in fours of columns (C, C4 / 4), r
+    (C4,) padded with zeros: a block a row, its threads taking every block_dim-th four, so
+    that they read neighbouring entries 16 bytes at a time (``launch_tiled``: dim (C,)): a
+    thread a row would read one entry at a time over thousands, with a warp or so per
+    multiprocessor to hide the wait."""
     k, lane = wp.tid()
     s = float(0.0)
-    for i in range(lane, r.shape[0], wp.block_dim()):
-        s += inverse[k, i] * r[i]
+    for q in range(lane, inverse.shape[1], wp.block_dim()):
+        a = inverse[k, q]
+        i = 4 * q
+        s += a[0] * r[i] + a[1] * r[i + 1] + a[2] * r[i + 2] + a[3] * r[i + 3]
     wp.tile_store(z, wp.tile_sum(wp.tile(s)), offset=k)
 
 
