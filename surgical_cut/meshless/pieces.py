@@ -52,7 +52,9 @@ def spread_piece_labels(base: wp.array(dtype=wp.int32), degree: wp.array(dtype=w
                         pair_weights: wp.array(dtype=float), labels: wp.array(dtype=wp.int32),
                         changed: wp.array(dtype=wp.int32)):
     """One round of min-label spreading over bonds, both ways, plus a pointer jump; at the
-    fixed point each phyxel holds the smallest index of its piece."""
+    fixed point each phyxel holds the smallest index of its piece. A label is pushed only
+    to a neighbour that holds a larger one: after the first rounds most hold the same, and
+    an atomic a bond cost more than the reads."""
     i = wp.tid()
     own = labels[i]
     best = wp.min(own, labels[own])
@@ -60,11 +62,14 @@ def spread_piece_labels(base: wp.array(dtype=wp.int32), degree: wp.array(dtype=w
         k = base[i] + s * stride
         if pair_weights[k] > 0.0:
             j = neighbours[k]
-            best = wp.min(best, labels[j])
-            if wp.atomic_min(labels, j, best) > best:
-                changed[0] = 1
-    if wp.atomic_min(labels, i, best) > best:
-        changed[0] = 1
+            theirs = labels[j]
+            best = wp.min(best, theirs)
+            if theirs > best:
+                if wp.atomic_min(labels, j, best) > best:
+                    changed[0] = 1
+    if own > best:
+        if wp.atomic_min(labels, i, best) > best:
+            changed[0] = 1
 
 
 @wp.kernel
