@@ -152,8 +152,9 @@ def test_a_node_follows_only_the_phyxels_it_sees_past_a_cut():
 
 def test_a_coupling_update_takes_only_points_that_extend_its_own():
     """An update keeps the rows of the coupling's points and appends the new ones' (a cut
-    appends the grid nodes it needs): other keys are refused, and new points need the BVH
-    of every cut so far to be hidden past."""
+    appends the grid nodes it needs): other keys are refused, new points need the BVH of
+    every cut so far to be hidden past, and with no new point the coupling is hidden by the
+    new cut in place."""
     from surgical_cut.occlusion import cut_mesh
 
     model = block(jitter=0.0)
@@ -164,7 +165,11 @@ def test_a_coupling_update_takes_only_points_that_extend_its_own():
     want = NodeCoupling(model, points, plane, np.array([5, 9, 2]))
     for name in ("offsets", "phyxels", "weights"):
         np.testing.assert_array_equal(getattr(grown, name).numpy(), getattr(want, name).numpy())
-    assert coupling.update(np.array([5, 9]), points[:2], None, plane).count == 2
+    open_coupling = NodeCoupling(model, points[:2], None, np.array([5, 9]))
+    same = open_coupling.update(np.array([5, 9]), points[:2], None, plane)
+    assert same is open_coupling  # no new point: hidden in place
+    np.testing.assert_array_equal(same.weights.numpy(),
+                                  NodeCoupling(model, points[:2], plane).weights.numpy())
     with pytest.raises(ValueError, match="begin with"):
         coupling.update(np.array([9, 5]), points[:2], plane, plane)
     with pytest.raises(ValueError, match="every cut"):

@@ -95,7 +95,8 @@ class NodeCoupling:
         nodes it needs, ``SplittingCubes.node_keys``), which keep their rows, hidden by
         ``new_cuts`` (this cut's triangles) only, as a cut only ever hides more; each new
         point gets a row of its own against ``cuts`` (all so far). The rows are joined on the
-        device.
+        device. With no new point (most cutting frames) this coupling is hidden in place
+        and returned: nothing is allocated or copied.
 
         Args:
             keys: (P,) int64, the points' names, this coupling's first; ``points`` [m]
@@ -112,6 +113,9 @@ class NodeCoupling:
             raise ValueError("the points of an update must begin with the coupling's own")
         if len(keys) > n and cuts is None:
             raise ValueError("new points need the BVH of every cut so far")
+        if len(keys) == n:
+            self._hide(new_cuts)
+            return self
         pts = np.asarray(points, np.float64).reshape(-1, 3)
         fresh = NodeCoupling(self.model, pts[n:], cuts, keys[n:])
         d = self.model.device
