@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
+import warp as wp
 
 from .cutting.sweep import blade_stations, quat_to_matrix, strip_triangles
 from .meshless import (Control, ImplicitSolver, Model, NodeCoupling, Solver, Substepper,
@@ -83,8 +84,6 @@ def resolve_device(device: str) -> str:
     Raises:
         ValueError: ``device`` is not ``auto``, ``cpu`` or an available ``cuda:N``.
     """
-    import warp as wp
-
     wp.config.log_level = wp.LOG_WARNING  # no greeting on every node start
     wp.init()
     if device == "auto":
@@ -323,8 +322,9 @@ class Simulation:
         rest = rest + OCCLUSION_NUDGE * self.model.spacing * self.body.nudge_direction
         self._cuts.append(rest)
         self._cut_mesh = None  # built when the surface coupling needs it (_all_cuts)
-        self._fresh_cuts.append(rest)  # nodes see fewer phyxels now (and may be new)
-        stats.occlusion = self.occlusion.update(rest)
+        mesh = cut_mesh(rest, self.device)  # the disks' rays and the nodes' both test it
+        self._fresh_cuts.append((rest, mesh))  # nodes see fewer phyxels now (may be new)
+        stats.occlusion = self.occlusion.update(rest, mesh)
         stats.timings["occlusion"] = time.perf_counter() - t0
         if stats.occlusion.rows:
             t0 = time.perf_counter()
@@ -345,7 +345,8 @@ class Simulation:
             grows = len(keys) > self._coupling.count  # new nodes see past every cut
             self._coupling = self._coupling.update(
                 keys, self.body.node_positions(), self._all_cuts() if grows else None,
-                cut_mesh(np.concatenate(self._fresh_cuts), self.device))
+                self._fresh_cuts[0][1] if len(self._fresh_cuts) == 1 else
+                cut_mesh(np.concatenate([tri for tri, _ in self._fresh_cuts]), self.device))
         self._fresh_cuts = []
         node_u, node_grad = self._coupling.displacements(self.solver, self.substepper.state)
         vertices = self.body.deform(node_u, node_grad)
@@ -433,7 +434,8 @@ class Simulation:
         self._surface_dirty = True
         self._coupling: NodeCoupling | None = None
         self._cuts: list[np.ndarray] = []  # rest-space cut triangles, per cut
-        self._fresh_cuts: list[np.ndarray] = []  # those the surface coupling has not seen
+        # those the surface coupling has not seen, with their BVHs
+        self._fresh_cuts: list[tuple[np.ndarray, wp.Mesh]] = []
         self._blade_rest: np.ndarray | None = None  # the last sweep's end, rest space
         self._cut_mesh = None
         self._reported: np.ndarray | None = None

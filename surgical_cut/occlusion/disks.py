@@ -106,18 +106,19 @@ class OcclusionDisks:
         self.mask_count = 0
         self.severed = 0
 
-    def update(self, triangles: np.ndarray) -> OcclusionStats:
+    def update(self, triangles: np.ndarray, mesh: wp.Mesh | None = None) -> OcclusionStats:
         """Casts the disks of the pairs near new cut triangles (rest space [m], (K, 3, 3))
         and updates ``model.pair_weights``; ``changed`` (N,) flags the
         phyxel rows whose weights moved (cleared first). Only newly obscured samples count:
-        a pair's mask remembers what earlier cuts hid."""
+        a pair's mask remembers what earlier cuts hid. ``mesh``: the triangles' BVH
+        (``cut_mesh``) where the caller has built it already."""
         m = self.model
         d = m.device
         stats = OcclusionStats(masks=self.mask_count, severed=self.severed)
         self.changed.zero_()
         if len(triangles) == 0 or m.count == 0:
             return stats
-        mesh = cut_mesh(triangles, d)
+        mesh = cut_mesh(triangles, d) if mesh is None else mesh
         while True:
             self._counts.assign(np.array([self.mask_count, 0, 0, 0], np.int32))
             wp.launch(find_touched_pairs, dim=m.count,
