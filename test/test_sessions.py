@@ -290,6 +290,12 @@ def test_burst_of_10k_poses_is_counted_and_survived(rclpy_context, ros_env, proc
         for k in range(n):
             msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 1000 * (k + 1)
             pub.publish(msg)
+        # losses are counted from gaps in the sequence numbers, so a burst's last pose lost
+        # in transit shows only when the stream goes on: one more pose, after a pause
+        time.sleep(1.0)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 2, 0
+        pub.publish(msg)
+        n += 1
         checker.wait(lambda: _settled(checker.status, n), 30.0, "the node", [node])
         s = checker.status
     finally:
