@@ -213,3 +213,26 @@ def test_cantilever_sags_close_to_fem_and_beam_theory(solver_class):
     # convergence); a regression bound, not the accuracy goal
     assert tip[0, 2] == pytest.approx(fem, rel=0.2)
 
+
+
+@pytest.mark.parametrize("cpu_blocks", [False, True])
+def test_the_largest_speed_is_taken_a_block_at_a_time_up_to_the_last_phyxel(monkeypatch,
+                                                                           cpu_blocks):
+    # compute_max_speed takes each block's largest before one atomic; with
+    # enable_cpu_blocks the CPU runs a GPU's blocks of 256, the last one part empty
+    import warp as wp
+
+    from surgical_cut.meshless.kernels import REDUCE_BLOCK, compute_max_speed
+    from surgical_cut.meshless.solver import launch_over_blocks
+
+    monkeypatch.setattr(wp.config, "enable_cpu_blocks", cpu_blocks)
+    count = 2 * REDUCE_BLOCK + 44
+    v = np.random.default_rng(3).normal(scale=0.01, size=(count, 3))
+    for fastest_at, speed in ((count - 1, 2.5), (3, 1.5), (REDUCE_BLOCK, 0.75)):
+        w = v.copy()
+        w[fastest_at] = [0.0, speed * 0.6, -speed * 0.8]
+        fastest = wp.zeros(1, dtype=float)
+        launch_over_blocks(compute_max_speed, count,
+                           [wp.array(w.astype(np.float32), dtype=wp.vec3), count], [fastest],
+                           "cpu")
+        assert fastest.numpy()[0] == pytest.approx(speed, rel=1e-6)

@@ -48,7 +48,7 @@ from .kernels import (CG_PAP, CG_RZ, CG_RZ_NEW, REDUCE_BLOCK, advance_implicit_p
                       start_conjugate_gradients, step_conjugate_gradients,
                       turn_conjugate_gradients)
 from .model import Model, State
-from .solver import Control, Solver
+from .solver import Control, Solver, launch_over_blocks
 
 __all__ = ["ImplicitSolver", "IMPLICIT_STEP", "CG_TOLERANCE", "CG_FLOOR", "CG_ITERATIONS",
            "IMPLICIT_SPEED_LIMIT", "CONTACT_MARGIN_SPACINGS"]
@@ -422,11 +422,8 @@ class ImplicitSolver(Solver):
                         device=self.model.device)
 
     def _reduce(self, kernel, inputs: list, outputs: list) -> None:
-        """A kernel over the phyxels that sums over its blocks (``accumulate_in_block``):
-        launched over whole blocks, the threads past the last phyxel adding 0."""
-        blocks = -(-self.model.count // REDUCE_BLOCK)
-        wp.launch(kernel, dim=blocks * REDUCE_BLOCK, inputs=inputs, outputs=outputs,
-                  block_dim=REDUCE_BLOCK, device=self.model.device)
+        """A kernel over the phyxels that sums over its blocks (``launch_over_blocks``)."""
+        launch_over_blocks(kernel, self.model.count, inputs, outputs, self.model.device)
 
     def _apply_matrix(self, x: wp.array, out: wp.array, dot_slot: int = -1) -> None:
         """out = A x, A = M (1 + c dt) + dt^2 K [kg]; x.A x into scalars[dot_slot] when

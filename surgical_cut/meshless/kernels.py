@@ -615,9 +615,17 @@ def compute_stiffness_bound(d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp
 
 
 @wp.kernel
-def compute_max_speed(v: wp.array(dtype=wp.vec3), fastest: wp.array(dtype=float)):
-    """The largest phyxel speed [m/s] into ``fastest[0]`` (zeroed by the caller)."""
-    wp.atomic_max(fastest, 0, wp.length(v[wp.tid()]))
+def compute_max_speed(v: wp.array(dtype=wp.vec3), count: int, fastest: wp.array(dtype=float)):
+    """The largest phyxel speed [m/s] into ``fastest[0]`` (zeroed by the caller): one atomic
+    a block, of its largest (an atomic a phyxel on one address took 113 us at 100k phyxels
+    on an H100). Launched over whole blocks, as ``accumulate_in_block``."""
+    j = wp.tid()
+    speed = float(0.0)
+    if j < count:
+        speed = wp.length(v[j])
+    fastest_in_block = wp.tile_extract(wp.tile_max(wp.tile(speed)), 0)
+    if j % wp.block_dim() == 0:
+        wp.atomic_max(fastest, 0, fastest_in_block)
 
 
 @wp.kernel

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .kernels import (compute_displacement_gradients, compute_max_speed, compute_phyxel_forces,
-                      compute_row_spread, compute_stiffness_bound, compute_strain_energy,
-                      integrate_phyxels, pack_frame_record)
+from .kernels import (REDUCE_BLOCK, compute_displacement_gradients, compute_max_speed,
+                      compute_phyxel_forces, compute_row_spread, compute_stiffness_bound,
+                      compute_strain_energy, integrate_phyxels, pack_frame_record)
 from .model import Model, State
 from .pieces import Pieces
 
@@ -36,6 +36,14 @@ MAX_SUBSTEPS = 1000
 #: A phyxel may move at most this many spacings in a substep (beyond: clamped, counted).
 SPEED_LIMIT_SPACINGS = 0.5
 
+
+def launch_over_blocks(kernel, count: int, inputs: list, outputs: list, device) -> None:
+    """A kernel over ``count`` phyxels that reduces by blocks (``accumulate_in_block``,
+    ``compute_max_speed``): launched over whole blocks of ``REDUCE_BLOCK``, the threads past
+    the last phyxel taking part with nothing."""
+    blocks = -(-count // REDUCE_BLOCK)
+    wp.launch(kernel, dim=blocks * REDUCE_BLOCK, inputs=inputs, outputs=outputs,
+              block_dim=REDUCE_BLOCK, device=device)
 
 class Control:
     """What drives a frame from outside: the tool's contact capsule.
@@ -324,8 +332,8 @@ class Substepper:
         m = solver.model
         self._fastest.zero_()
         if m.count:
-            wp.launch(compute_max_speed, dim=m.count, inputs=[self.state.v],
-                      outputs=[self._fastest], device=m.device)
+            launch_over_blocks(compute_max_speed, m.count, [self.state.v, m.count],
+                               [self._fastest], m.device)
         wp.launch(pack_frame_record, dim=1, inputs=[solver.counters, solver.wrench,
                                                      self._fastest],
                   outputs=[self._record], device=m.device)
