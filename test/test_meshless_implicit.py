@@ -362,3 +362,21 @@ def test_phyxels_fixed_after_the_coarse_space_was_made_stay_out_of_cg():
     (two_level, size), (jacobi, _) = iterations(True), iterations(False)
     assert size > 0
     assert two_level <= jacobi
+
+
+def test_a_new_step_length_after_an_aggregate_was_parked_whole_probes_without_it():
+    """A step of a new length probes A_c again; an aggregate whose phyxels were all fixed
+    since (a piece parked) then has rows and columns of 0, which must not make A_c
+    singular: the solve goes on with the other aggregates."""
+    model, _ = clamped_block(spacing=0.002, damping=30.0)
+    solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0)
+    stepper = Substepper(solver, use_graphs=False)
+    stepper.frame(Control("cpu"), 1 / 60)
+    aggregate = solver._aggregate.numpy()
+    fixed = model.fixed.numpy().copy()
+    fixed[aggregate == aggregate.max()] = 1
+    model.fixed.assign(fixed)
+    stats = stepper.frame(Control("cpu"), 1 / 120)  # a new step length: probed again
+    assert solver._coarse_dt == 1 / 120 and stats.iterations > 0
+    assert np.isfinite(solver._coarse_inverse.numpy()).all()
+    assert np.isfinite(stepper.state.x.numpy()).all()

@@ -335,6 +335,10 @@ class ImplicitSolver(Solver):
                 for row in range(3):
                     coarse[3 * rows[has] + row, 3 * partner[has] + axis] = column[has, row]
         coarse = 0.5 * (coarse + coarse.T)  # symmetric up to float32 round-off
+        # an aggregate parked whole before this probe (a new step length) moves nothing:
+        # its rows and columns are 0, and 1 on the diagonal leaves it out of the inverse
+        unused = np.diag(coarse) == 0.0
+        coarse[unused, unused] = 1.0
         inverse = np.linalg.inv(coarse)
         inverse = 0.5 * (inverse + inverse.T)  # a symmetric preconditioner, for CG
         padded = np.zeros((size, 4 * self._coarse_inverse.shape[1]), np.float32)
