@@ -243,26 +243,31 @@ def test_the_coarse_space_takes_fewer_iterations_to_a_sag_at_least_as_accurate()
                                                  2.0 * np.abs(jacobi - exact).max())
 
 
-def test_a_body_of_more_aggregates_than_the_coarse_limit_takes_cubes_of_4_then_jacobi(
+def test_a_body_of_more_aggregates_than_the_coarse_limit_takes_cubes_of_5_then_jacobi(
         monkeypatch):
-    """Aggregates are cubes of 3 spacings, or of 4 where those would be more than
-    ``COARSE_MAX``, never larger (400 of about 6 made CG slower on the 100k block): a body
-    that needs more runs Jacobi alone, as one with too few does."""
+    """Aggregates are cubes of 3 spacings, or of 5 where those would be more than
+    ``COARSE_MAX``, never larger: a body that needs more runs Jacobi alone, as one with too
+    few does."""
     from surgical_cut.meshless import implicit
 
-    model, _ = clamped_block(spacing=0.002, damping=30.0)
-    rest, fixed = model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0
+    scene = block_scene(size=(0.06, 0.04, 0.02), spacing=0.002)
+    samples = sample_phyxels(scene)
+    x = samples.positions[:, 0]
+    fixed = (x < x.min() + 1e-9) | (x > x.max() - 1e-9)
+    model = Model(PhyxelSamples(samples.positions, samples.volume, samples.mass, fixed),
+                  scene.material, 0.002)
+    rest = model.rest.numpy().astype(np.float64)
     count = {side: len(implicit.coarse_aggregates(rest, fixed, model.spacing, side)[1]) - 1
-             for side in (3, 4)}
-    assert implicit.COARSE_MIN <= count[4] < count[3]
+             for side in (3, 5)}
+    assert implicit.COARSE_MIN <= count[5] < count[3] <= implicit.COARSE_MAX["cpu"]
 
     def solver():
         return ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0)
 
     assert (solver().coarse_side, solver().coarse_size) == (3, 3 * count[3])
     monkeypatch.setitem(implicit.COARSE_MAX, "cpu", count[3] - 1)
-    assert (solver().coarse_side, solver().coarse_size) == (4, 3 * count[4])
-    monkeypatch.setitem(implicit.COARSE_MAX, "cpu", count[4] - 1)
+    assert (solver().coarse_side, solver().coarse_size) == (5, 3 * count[5])
+    monkeypatch.setitem(implicit.COARSE_MAX, "cpu", count[5] - 1)
     assert solver().coarse_size == 0
 
 

@@ -28,8 +28,8 @@ each step length (a product with A per colour of aggregates and axis) and kept
 after 85 frames of cutting). Jacobi resolves the stiff, local modes and leaves
 the slow, global ones, which the coarse space takes: in the frames after the blade crosses
 a row of phyxels, Jacobi alone took 87 iterations at the p95 of the default scene, 49 now.
-Bodies of fewer than ``COARSE_MIN`` or more than ``COARSE_MAX`` aggregates (about 10k
-phyxels on a CPU, 110k on a GPU) use Jacobi alone.
+Bodies of fewer than ``COARSE_MIN`` or more than ``COARSE_MAX`` aggregates (about 50k
+phyxels on a CPU, 225k on a GPU) use Jacobi alone.
 """
 
 from __future__ import annotations
@@ -82,17 +82,23 @@ CONTACT_MARGIN_SPACINGS = 0.25
 #: Uncaptured, the host reads whether CG is done every this many iterations.
 CHECK_EVERY = 4
 #: Phyxel spacings along each side of a coarse aggregate: the first of these that makes
-#: no more than ``COARSE_MAX`` aggregates. Cubes of 3 do best; of 4, nearly as well (the
-#: block at 29k phyxels, its first 20 cutting frames: a median of 33.5 and 36 iterations,
-#: Jacobi alone 49.5, on the CPU). Larger cubes are poor: 400 of about 6^3 phyxels took
-#: the 100k block from Jacobi's 82 iterations to 132 (H100).
-COARSE_SIDES = (3, 4)
+#: no more than ``COARSE_MAX`` aggregates. Cubes of 3 do best where they are few enough;
+#: cubes of 5 nearly as well with a fifth as many aggregates. Counted on the CPU, the 100k
+#: block's first 15 cutting frames took a median of 47 and 39 iterations with cubes of 5
+#: (the cubes' grid from the body's corner, and shifted half a cube off the incision's
+#: plane), 42 and 41 with cubes of 4 (twice as many), 70 with Jacobi alone; the 29k
+#: block's first 20 took 38 and 35.5 with cubes of 5, 33.5 with cubes of 3, 49 with
+#: Jacobi. Where the cubes' faces fall against the cut matters as much as their size.
+#: (400 aggregates of about 6^3 took the 100k block to 132 iterations on an H100, under an
+#: older stopping rule that counted the coarse part of r.z.)
+COARSE_SIDES = (3, 5)
 #: More aggregates than this, by device, and Jacobi works alone: the coarse inverse is
-#: dense, (3 C)^2 floats read once an iteration (117 MB at 1800; the 100k block has 1,729
-#: cubes of 4), which a GPU should read in tens of us (not yet timed on one; 1800 is the
-#: 100k block's size, not a measured limit) and a CPU's one thread in ms: on the CPU,
-#: the 29k block's 585 cubes of 4 took a median of 36 iterations where Jacobi took 49.5,
-#: and 1.27 s a frame where Jacobi took 1.13 s (its first 20 cutting frames, side by side).
+#: dense, (3 A)^2 floats read once an iteration: 24.5 MB for the 100k block's 825 cubes of
+#: 5, 117 MB at 1800 (a GPU's limit, not a measured one: an H100 read the 108 MB of that
+#: block's 1,729 cubes of 4 in 64 us an iteration, code at eb5adad). A CPU's one thread
+#: takes ms: there the 29k block's 280 cubes of 5 took 0.63 and 0.67 s a cutting frame
+#: where Jacobi took 0.73 and 0.77 (its first 20, side by side, twice), and its 585 cubes
+#: of 4 had taken 1.27 s against Jacobi's 1.13.
 COARSE_MAX = {"cpu": 400, "cuda": 1800}
 #: Fewer aggregates than this and Jacobi works alone: a coarse space of a few translations
 #: holds no smooth mode the clamped body has (a 60-phyxel block's 2 aggregates made CG
@@ -315,8 +321,8 @@ class ImplicitSolver(Solver):
         """A_c = P^T A P for this step length and its inverse (dense, on the host: a few
         thousand unknowns at most). A product with A per colour and axis
         (``probe_colours``) gives the columns of every aggregate of that colour at once:
-        375 products on the 100k block (125 colours of its cubes of 4, support radii up to
-        3 spacings), where one a column took 5,187."""
+        the 100k block's cubes of 5 (A reaching 2 cubes: support radii up to 3 spacings)
+        take 125 colours, 375 products, where one a column would take 2,475."""
         m = self.model
         size = self._coarse_size
         d = m.device
