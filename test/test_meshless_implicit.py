@@ -5,8 +5,7 @@ frames: dissipation, stability at a frame-sized step, the static state, contact.
 import numpy as np
 import pytest
 
-from surgical_cut.meshless import (Control, ImplicitSolver, Model, PhyxelSamples, Substepper,
-                                   sample_phyxels)
+from surgical_cut.meshless import Control, ImplicitSolver, Model, Substepper, sample_phyxels
 from surgical_cut.meshless.implicit import CONTACT_MARGIN_SPACINGS
 from surgical_cut.reference import meshless as ref
 
@@ -250,13 +249,8 @@ def test_a_body_of_more_aggregates_than_the_coarse_limit_takes_cubes_of_5_then_j
     few does."""
     from surgical_cut.meshless import implicit
 
-    scene = block_scene(size=(0.06, 0.04, 0.02), spacing=0.002)
-    samples = sample_phyxels(scene)
-    x = samples.positions[:, 0]
-    fixed = (x < x.min() + 1e-9) | (x > x.max() - 1e-9)
-    model = Model(PhyxelSamples(samples.positions, samples.volume, samples.mass, fixed),
-                  scene.material, 0.002)
-    rest = model.rest.numpy().astype(np.float64)
+    model, _ = clamped_block(spacing=0.002, size=(0.06, 0.04, 0.02))
+    rest, fixed = model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0
     count = {side: len(implicit.coarse_aggregates(rest, fixed, model.spacing, side)[1]) - 1
              for side in (3, 5)}
     assert implicit.COARSE_MIN <= count[5] < count[3] <= implicit.COARSE_MAX["cpu"]
@@ -280,12 +274,7 @@ def test_the_coarse_operator_probed_a_colour_at_a_time_is_p_t_a_p(monkeypatch, c
     import warp as wp
 
     monkeypatch.setattr(wp.config, "enable_cpu_blocks", cpu_blocks)
-    scene = block_scene(size=(0.06, 0.008, 0.008), spacing=0.002)
-    samples = sample_phyxels(scene)
-    x = samples.positions[:, 0]
-    fixed = (x < x.min() + 1e-9) | (x > x.max() - 1e-9)
-    model = Model(PhyxelSamples(samples.positions, samples.volume, samples.mass, fixed),
-                  scene.material, 0.002)
+    model, _ = clamped_block(spacing=0.002, size=(0.06, 0.008, 0.008))
     solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0)
     colours = solver._colour.numpy()[:solver.coarse_size // 3]
     assert len(np.unique(colours)) < len(colours)
