@@ -45,6 +45,7 @@ def launch_over_blocks(kernel, count: int, inputs: list, outputs: list, device) 
     wp.launch(kernel, dim=blocks * REDUCE_BLOCK, inputs=inputs, outputs=outputs,
               block_dim=REDUCE_BLOCK, device=device)
 
+
 class Control:
     """What drives a frame from outside: the tool's contact capsule.
 
