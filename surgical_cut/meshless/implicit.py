@@ -416,8 +416,8 @@ class ImplicitSolver(Solver):
 
     def _restrict(self, r: wp.array) -> None:
         """P^T r into ``_coarse_r``. Its blocks are as wide as the other summing kernels'
-        though an aggregate has 64 members at most: Warp builds a module once per block
-        width."""
+        though an aggregate has 125 members at most (cubes of 5): Warp builds a module once
+        per block width."""
         wp.launch_tiled(restrict_to_coarse, dim=[self._coarse_size // 3],
                         inputs=[r, self._members_start, self._members],
                         outputs=[self._coarse_r], block_dim=REDUCE_BLOCK,
