@@ -333,6 +333,49 @@ def test_the_matrix_product_sums_x_dot_ax_over_every_phyxel_by_blocks(cloud, mon
     assert solver._scalars.numpy()[CG_PAP] == pytest.approx(expected, rel=1e-6)
 
 
+@pytest.mark.parametrize("lanes", [2, 3, 4])
+def test_the_matrix_product_in_lanes_is_the_one_thread_product(cloud, lanes):
+    """A x gathered by several threads a phyxel (``lanes``, as on a GPU) sums to the
+    one-thread product, x.A x too, and a step is the same step (the sums' order differs:
+    float32 round-off apart). The cloud's rows are of uneven length, so some lanes of a
+    row have one slot fewer than others."""
+    import warp as wp
+
+    from surgical_cut.meshless.kernels import CG_PAP
+
+    model, one, rest, *_ = cloud
+    assert len(np.unique(model.rev_degree.numpy() % lanes)) > 1
+    several = ImplicitSolver(model, [0, 0, 0], 0.0, lanes=lanes)
+    x = wp.array(np.random.default_rng(6).normal(size=rest.shape).astype(np.float32),
+                 dtype=wp.vec3)
+    products, dots = [], []
+    for solver in (one, several):
+        solver._dt = 1.0 / 60.0
+        solver._tangents(model.state().x, model.state().plastic)
+        solver._scalars.zero_()
+        solver._apply_matrix(x, solver._ap, CG_PAP)
+        products.append(solver._summed(solver._ap).numpy()[:model.count])
+        dots.append(solver._scalars.numpy()[CG_PAP])
+    np.testing.assert_allclose(products[1], products[0], rtol=0,
+                               atol=1e-5 * np.abs(products[0]).max())
+    assert dots[1] == pytest.approx(dots[0], rel=1e-5)
+
+    # CG run to convergence: stopped at the default tolerance, the two would stop at
+    # different iterations
+    state = strained(model, rest + np.random.default_rng(7).normal(size=rest.shape) * 1e-4)
+    outs = [model.state(), model.state()]
+    for k, out in enumerate(outs):
+        solver = ImplicitSolver(model, [0, 0, 0], 0.0, tolerance=1e-6, lanes=[1, lanes][k])
+        solver.step(state, out, Control("cpu"), 1.0 / 60.0)
+    np.testing.assert_allclose(outs[1].v.numpy(), outs[0].v.numpy(), rtol=0,
+                               atol=1e-4 * np.abs(outs[0].v.numpy()).max())
+
+
+def test_lanes_must_be_at_least_one(cloud):
+    with pytest.raises(ValueError, match="lanes"):
+        ImplicitSolver(cloud[0], [0, 0, 0], 0.0, lanes=0)
+
+
 def test_phyxels_fixed_after_the_coarse_space_was_made_stay_out_of_cg():
     """A piece parked after the aggregates were made (its phyxels fixed): the coarse
     correction must not reach them, where A's identity rows would make it unsymmetric.

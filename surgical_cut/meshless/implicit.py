@@ -45,13 +45,13 @@ from .kernels import (CG_PAP, CG_RZ, CG_RZ_NEW, REDUCE_BLOCK, advance_implicit_p
                       compute_implicit_rhs, compute_phyxel_tangents, fill_coarse_probe,
                       limit_conjugate_gradients, predict_tool_contact,
                       prolong_coarse_correction, restrict_to_coarse,
-                      start_conjugate_gradients, step_conjugate_gradients,
+                      start_conjugate_gradients, step_conjugate_gradients, sum_lanes,
                       turn_conjugate_gradients)
 from .model import Model, State
 from .solver import Control, Solver, launch_over_blocks
 
 __all__ = ["ImplicitSolver", "IMPLICIT_STEP", "CG_TOLERANCE", "CG_FLOOR", "CG_ITERATIONS",
-           "IMPLICIT_SPEED_LIMIT", "CONTACT_MARGIN_SPACINGS"]
+           "IMPLICIT_SPEED_LIMIT", "CONTACT_MARGIN_SPACINGS", "PRODUCT_LANES"]
 
 #: Longest step [s]: one a frame at 60 Hz.
 IMPLICIT_STEP = 1.0 / 60.0
@@ -104,6 +104,10 @@ COARSE_MAX = {"cpu": 400, "cuda": 1800}
 #: holds no smooth mode the clamped body has (a 60-phyxel block's 2 aggregates made CG
 #: stop 15 % sooner and 1.6x less accurate at the default tolerance).
 COARSE_MIN = 8
+#: Threads a phyxel in the gather of A x (``apply_implicit_matrix``), by device: a GPU's
+#: threads are few at 100k phyxels, and a phyxel's 32 reverse slots are a long chain of
+#: reads for one; a CPU runs one thread anyway.
+PRODUCT_LANES = {"cpu": 1, "cuda": 4}
 
 
 def coarse_aggregates(rest: np.ndarray, fixed: np.ndarray, spacing: float, side: float):
@@ -164,12 +168,14 @@ class ImplicitSolver(Solver):
             ``CG_ITERATIONS``).
         coarse: the coarse space of the preconditioner (False: Jacobi alone, for
             comparisons).
+        lanes: threads a phyxel in the gather of A x (None: ``PRODUCT_LANES`` of the
+            device).
     """
 
     def __init__(self, model: Model, gravity, damping: float,
                  max_step: float = IMPLICIT_STEP, tolerance: float = CG_TOLERANCE,
                  floor: float = CG_FLOOR, max_iterations: int = CG_ITERATIONS,
-                 coarse: bool = True):
+                 coarse: bool = True, lanes: int | None = None):
         super().__init__(model, gravity, damping)
         if not (math.isfinite(max_step) and max_step > 0):
             raise ValueError(f"max_step must be a positive number of seconds, got {max_step!r}")
@@ -181,6 +187,11 @@ class ImplicitSolver(Solver):
         self.max_iterations = int(max_iterations)
         d = model.device
         n = max(model.count, 1)
+        cuda = wp.get_device(d).is_cuda
+        self.lanes = PRODUCT_LANES["cuda" if cuda else "cpu"] if lanes is None else int(lanes)
+        if self.lanes < 1:
+            raise ValueError(f"lanes must be at least 1, got {lanes!r}")
+        self._padded = -(-n // REDUCE_BLOCK) * REDUCE_BLOCK
         self._deformation = wp.zeros(n, dtype=wp.mat33, device=d)
         self._stress = wp.zeros(n, dtype=wp.mat33, device=d)
         self._cofactor = wp.zeros(n, dtype=wp.mat33, device=d)
@@ -192,7 +203,8 @@ class ImplicitSolver(Solver):
         self._r = wp.zeros(n, dtype=wp.vec3, device=d)
         self._z = wp.zeros(n, dtype=wp.vec3, device=d)
         self._p = wp.zeros(n, dtype=wp.vec3, device=d)
-        self._ap = wp.zeros(n, dtype=wp.vec3, device=d)
+        self._ap = wp.zeros(self.lanes * self._padded, dtype=wp.vec3, device=d)  # in lanes
+        self._product = self._ap if self.lanes == 1 else wp.zeros(n, dtype=wp.vec3, device=d)
         self._normal = wp.zeros(n, dtype=wp.vec3, device=d)
         self._reaction = wp.zeros(n, dtype=wp.vec3, device=d)
         self._inverse = wp.ones(n, dtype=float, device=d)
@@ -201,7 +213,7 @@ class ImplicitSolver(Solver):
         self._going = wp.zeros(1, dtype=wp.int32, device=d)
         self._dt = 0.0  # the step the CG iterations stand for
         rest, fixed = model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0
-        most = COARSE_MAX["cuda" if wp.get_device(d).is_cuda else "cpu"]
+        most = COARSE_MAX["cuda" if cuda else "cpu"]
         for self.coarse_side in COARSE_SIDES:
             aggregate, start, members, cubes = coarse_aggregates(
                 rest, fixed, model.spacing, self.coarse_side)
@@ -295,9 +307,8 @@ class ImplicitSolver(Solver):
         self._tangents(state.x, state.plastic)
         p = wp.array(np.asarray(p, np.float32), dtype=wp.vec3, device=m.device)
         self._stiffness(p)
-        out = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
-        self._gather(p, out, 0.0, 1.0, -1)
-        return out.numpy().astype(np.float64)
+        self._gather(p, self._ap, 0.0, 1.0, -1)
+        return self._summed(self._ap).numpy()[:m.count].astype(np.float64)
 
     def _tangents(self, x: wp.array, plastic: wp.array) -> None:
         """The frozen F, S+ and cof F of positions ``x`` (``compute_phyxel_tangents``)."""
@@ -336,7 +347,7 @@ class ImplicitSolver(Solver):
                           inputs=[self._aggregate, self._colour, m.fixed, int(c), axis],
                           outputs=[self._p], device=d)
                 self._apply_matrix(self._p, self._ap)
-                self._restrict(self._ap)
+                self._restrict(self._summed(self._ap))
                 column = self._coarse_r.numpy()[:size].reshape(-1, 3)
                 for row in range(3):
                     coarse[3 * rows[has] + row, 3 * partner[has] + axis] = column[has, row]
@@ -379,7 +390,8 @@ class ImplicitSolver(Solver):
         # the tolerance is relative to Jacobi's r.z: the coarse part only adds to r.z, so
         # CG stops no earlier than it would with Jacobi alone
         self._reduce(start_conjugate_gradients,
-                     [self._rhs, self._ap, self._normal, self._inverse, m.count],
+                     [self._rhs, self._ap, self._normal, self._inverse, m.count, self.lanes,
+                      self._padded],
                      [self._r, self._reaction, self._z, self._p, self._scalars])
         wp.launch(limit_conjugate_gradients, dim=1,
                   inputs=[self._scalars, self.tolerance ** 2,
@@ -405,7 +417,7 @@ class ImplicitSolver(Solver):
         coarse = self._coarse_ready
         self._reduce(step_conjugate_gradients,
                      [self._scalars, self._going, self._inverse, self._normal, self._p,
-                      self._ap, m.count, int(not coarse)],
+                      self._ap, m.count, self.lanes, self._padded, int(not coarse)],
                      [self._dv, self._r, self._reaction, self._z])
         if coarse:
             self._correct(guarded=True, start=False)
@@ -436,18 +448,28 @@ class ImplicitSolver(Solver):
         launch_over_blocks(kernel, self.model.count, inputs, outputs, self.model.device)
 
     def _apply_matrix(self, x: wp.array, out: wp.array, dot_slot: int = -1) -> None:
-        """out = A x, A = M (1 + c dt) + dt^2 K [kg]; x.A x into scalars[dot_slot] when
-        that is >= 0."""
+        """out = A x in lanes (``apply_implicit_matrix``), A = M (1 + c dt) + dt^2 K [kg];
+        x.A x into scalars[dot_slot] when that is >= 0."""
         self._stiffness(x)
         self._gather(x, out, 1.0 + self.damping * self._dt, self._dt * self._dt, dot_slot)
 
     def _gather(self, x: wp.array, out: wp.array, mass_scale: float, dt2: float,
                 dot_slot: int) -> None:
-        """out = mass_scale M x + dt2 K x from ``_stiffness(x)`` (``apply_implicit_matrix``)."""
+        """out = mass_scale M x + dt2 K x from ``_stiffness(x)`` in lanes
+        (``apply_implicit_matrix``)."""
         m = self.model
-        self._reduce(apply_implicit_matrix,
-                     [x, m.rest, m.mass, m.fixed, m.elastic_volume, m.ks, self._own_dk,
-                      self._stress_dk, self._gradient_dk, m.rev_base, m.rev_degree,
-                      m.edge_stride, m.rev_owner, m.rev_d, m.rev_c, mass_scale, dt2, m.count,
-                      dot_slot],
-                     [out, self._scalars])
+        launch_over_blocks(apply_implicit_matrix, self.lanes * self._padded,
+                           [x, m.rest, m.mass, m.fixed, m.elastic_volume, m.ks, self._own_dk,
+                            self._stress_dk, self._gradient_dk, m.rev_base, m.rev_degree,
+                            m.edge_stride, m.rev_owner, m.rev_d, m.rev_c, mass_scale, dt2,
+                            m.count, self._padded, self.lanes, dot_slot],
+                           [out, self._scalars], m.device)
+
+    def _summed(self, lanes: wp.array) -> wp.array:
+        """A x from its lanes (``_apply_matrix``): the array itself for one lane, else
+        ``_product``."""
+        if self.lanes == 1:
+            return lanes
+        wp.launch(sum_lanes, dim=self.model.count, inputs=[lanes, self.lanes, self._padded],
+                  outputs=[self._product], device=self.model.device)
+        return self._product

@@ -757,7 +757,7 @@ def compute_received_stiffness(s: int, pj: wp.vec3, xj: wp.vec3, rest: wp.array(
 
 
 @wp.func
-def compute_gathered_stiffness(j: int, rest: wp.array(dtype=wp.vec3),
+def compute_gathered_stiffness(j: int, lane: int, lanes: int, rest: wp.array(dtype=wp.vec3),
                                p: wp.array(dtype=wp.vec3), volume: wp.array(dtype=float),
                                ks: float, own_force: wp.array(dtype=wp.vec3),
                                stress_change: wp.array(dtype=wp.mat33),
@@ -766,23 +766,27 @@ def compute_gathered_stiffness(j: int, rest: wp.array(dtype=wp.vec3),
                                rev_degree: wp.array(dtype=wp.int32), stride: int,
                                rev_owner: wp.array(dtype=wp.int32),
                                rev_d: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float)):
-    """Phyxel j's force change [N] (-K p)_j from ``apply_phyxel_stiffness``: its own term
-    less the pair term of each row listing it (``compute_received_stiffness``), made here
-    from the reverse rows' copies of d and c (read in the order they are stored, where a
-    per-pair force would be read scattered). Two slots a turn: a GPU's threads are few at
+    """Phyxel j's force change [N] (-K p)_j from ``apply_phyxel_stiffness``, or the part of
+    it that ``lane`` of ``lanes`` makes: its own term (lane 0) less the pair term of every
+    ``lanes``-th row listing it from the ``lane``-th (``compute_received_stiffness``), made
+    here from the reverse rows' copies of d and c (read in the order they are stored, where
+    a per-pair force would be read scattered). Two slots a turn: a GPU's threads are few at
     100k phyxels (a few warps a scheduler), and two independent chains of reads wait
     together."""
-    force = own_force[j]
+    force = wp.vec3(0.0)
+    if lane == 0:
+        force = own_force[j]
     pj = p[j]
     xj = rest[j]
-    n = rev_degree[j]
-    s = rev_base[j]
+    n = (rev_degree[j] - lane + lanes - 1) // lanes
+    s = rev_base[j] + lane * stride
+    step = lanes * stride
     for _ in range(n // 2):
         force -= compute_received_stiffness(s, pj, xj, rest, p, volume, ks, stress_change,
                                             gradient_change, rev_owner, rev_d, rev_c) + \
-            compute_received_stiffness(s + stride, pj, xj, rest, p, volume, ks, stress_change,
+            compute_received_stiffness(s + step, pj, xj, rest, p, volume, ks, stress_change,
                                        gradient_change, rev_owner, rev_d, rev_c)
-        s += 2 * stride
+        s += 2 * step
     if n % 2 == 1:
         force -= compute_received_stiffness(s, pj, xj, rest, p, volume, ks, stress_change,
                                             gradient_change, rev_owner, rev_d, rev_c)
@@ -813,22 +817,33 @@ def apply_implicit_matrix(x: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.ve
                           rev_degree: wp.array(dtype=wp.int32), stride: int,
                           rev_owner: wp.array(dtype=wp.int32), rev_d: wp.array(dtype=wp.vec3),
                           rev_c: wp.array(dtype=float), mass_scale: float, dt2: float,
-                          count: int, dot_slot: int, z: wp.array(dtype=wp.vec3),
-                          scalars: wp.array(dtype=wp.float64)):
+                          count: int, padded: int, lanes: int, dot_slot: int,
+                          z: wp.array(dtype=wp.vec3), scalars: wp.array(dtype=wp.float64)):
     """z = A x with A = mass_scale M + dt2 K (the stiffness part: -df from
     ``apply_phyxel_stiffness`` of x, gathered here by ``compute_gathered_stiffness``);
-    identity rows for fixed phyxels. With ``dot_slot`` >= 0, also scalars[dot_slot] +=
-    x . z (``accumulate_in_block``: launch with ``count`` padded to whole blocks)."""
-    j = wp.tid()
+    identity rows for fixed phyxels. In lanes: thread lane * ``padded`` + j makes that
+    lane's part of (A x)_j into z at its own index, and (A x)_j is the sum of its lanes
+    (``compute_lane_sum``; one lane: z[j] itself); ``padded`` >= ``count`` is a whole
+    number of blocks. With ``dot_slot`` >= 0, also scalars[dot_slot] += x . A x
+    (``accumulate_in_block``)."""
+    t = wp.tid()
+    lane = t // padded
+    j = t - lane * padded
     part = wp.float64(0.0)
     if j < count:
+        zj = wp.vec3(0.0)
         if fixed[j] != 0:
-            z[j] = x[j]
+            if lane == 0:
+                zj = x[j]
         else:
-            z[j] = (mass_scale * mass[j]) * x[j] - dt2 * compute_gathered_stiffness(
-                j, rest, x, volume, ks, own_force, stress_change, gradient_change, rev_base,
-                rev_degree, stride, rev_owner, rev_d, rev_c)
-        part = wp.float64(wp.dot(x[j], z[j]))
+            if lane == 0:
+                zj = (mass_scale * mass[j]) * x[j]
+            zj -= dt2 * compute_gathered_stiffness(
+                j, lane, lanes, rest, x, volume, ks, own_force,
+                stress_change, gradient_change, rev_base, rev_degree, stride, rev_owner,
+                rev_d, rev_c)
+        z[t] = zj
+        part = wp.float64(wp.dot(x[j], zj))
     if dot_slot >= 0:
         accumulate_in_block(part, scalars, dot_slot)
 
@@ -857,8 +872,9 @@ def compute_implicit_rhs(v: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec
         return
     m = mass[j]
     f = compute_gathered_force(j, own_force, pair_force, rev_base, rev_degree, stride, rev_edge)
-    kv = compute_gathered_stiffness(j, rest, v, volume, ks, own_kv, stress_kv, gradient_kv,
-                                    rev_base, rev_degree, stride, rev_owner, rev_d, rev_c)
+    kv = compute_gathered_stiffness(j, 0, 1, rest, v, volume, ks, own_kv, stress_kv,
+                                    gradient_kv, rev_base, rev_degree, stride, rev_owner,
+                                    rev_d, rev_c)
     rhs[j] = dt * (f + m * gravity - (damping * m) * v[j]) + (dt * dt) * kv
 
 
@@ -986,20 +1002,37 @@ def predict_tool_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
         dv[j] = ((tool_radius - dist) / dt) * n
 
 
+@wp.func
+def compute_lane_sum(z: wp.array(dtype=wp.vec3), j: int, lanes: int, padded: int):
+    """(A x)_j from the lanes of ``apply_implicit_matrix``."""
+    s = z[j]
+    for lane in range(1, lanes):
+        s += z[lane * padded + j]
+    return s
+
+
+@wp.kernel
+def sum_lanes(z: wp.array(dtype=wp.vec3), lanes: int, padded: int,
+              out: wp.array(dtype=wp.vec3)):
+    """out = A x from the lanes of ``apply_implicit_matrix``."""
+    j = wp.tid()
+    out[j] = compute_lane_sum(z, j, lanes, padded)
+
+
 @wp.kernel
 def start_conjugate_gradients(rhs: wp.array(dtype=wp.vec3), a_dv: wp.array(dtype=wp.vec3),
                               normal: wp.array(dtype=wp.vec3), inverse: wp.array(dtype=float),
-                              count: int, r: wp.array(dtype=wp.vec3),
+                              count: int, lanes: int, padded: int, r: wp.array(dtype=wp.vec3),
                               reaction: wp.array(dtype=wp.vec3), z: wp.array(dtype=wp.vec3),
                               p: wp.array(dtype=wp.vec3), scalars: wp.array(dtype=wp.float64)):
-    """From the start ``dv`` (its A dv in ``a_dv``): the residual b - A dv, filtered (its
-    part along a contact normal is the tool's reaction [N s], kept apart), z = p = M^-1 r
-    (the Jacobi preconditioner ``inverse``): Baraff and Witkin's filtered PCG; r.z into
-    scalars[CG_RZ]. Over whole blocks of ``REDUCE_BLOCK`` (``accumulate_in_block``)."""
+    """From the start ``dv`` (its A dv in ``a_dv``'s ``lanes``: ``compute_lane_sum``): the
+    residual b - A dv, filtered (its part along a contact normal is the tool's reaction
+    [N s], kept apart), z = p = M^-1 r (the Jacobi preconditioner ``inverse``): Baraff and
+    Witkin's filtered PCG; r.z into scalars[CG_RZ]. Over whole blocks of ``REDUCE_BLOCK`` (``accumulate_in_block``)."""
     j = wp.tid()
     part = wp.float64(0.0)
     if j < count:
-        u = rhs[j] - a_dv[j]
+        u = rhs[j] - compute_lane_sum(a_dv, j, lanes, padded)
         r[j] = compute_filtered(u, normal[j])
         reaction[j] = u - r[j]
         z[j] = inverse[j] * r[j]
@@ -1012,11 +1045,12 @@ def start_conjugate_gradients(rhs: wp.array(dtype=wp.vec3), a_dv: wp.array(dtype
 def step_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.array(dtype=wp.int32),
                              inverse: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3),
                              p: wp.array(dtype=wp.vec3), ap: wp.array(dtype=wp.vec3),
-                             count: int, dot: int, x: wp.array(dtype=wp.vec3),
+                             count: int, lanes: int, padded: int, dot: int,
+                             x: wp.array(dtype=wp.vec3),
                              r: wp.array(dtype=wp.vec3), reaction: wp.array(dtype=wp.vec3),
                              z: wp.array(dtype=wp.vec3)):
     """x += a p, r -= a S A p (S the contact filter; the filtered part goes to the
-    reaction), z = M^-1 r with a = (r.z) / (p.A p); nothing once CG is done or where p.A p
+    reaction; A p in ``ap``'s ``lanes``), z = M^-1 r with a = (r.z) / (p.A p); nothing once CG is done or where p.A p
     is not positive. With ``dot`` (Jacobi alone: z is final here), the new r.z into
     scalars[CG_RZ_NEW]. Over whole blocks of ``REDUCE_BLOCK`` (``accumulate_in_block``)."""
     j = wp.tid()
@@ -1024,7 +1058,7 @@ def step_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.arra
     pap = scalars[CG_PAP]
     if j < count and going[0] != 0 and pap > wp.float64(0.0):
         a = float(scalars[CG_RZ] / pap)
-        step = a * ap[j]
+        step = a * compute_lane_sum(ap, j, lanes, padded)
         kept = compute_filtered(step, normal[j])
         x[j] = x[j] + a * p[j]
         r[j] = r[j] - kept
