@@ -77,7 +77,6 @@ class Probe:
         self.counts = {name: [] for name in METHODS}
         self._stale = None
         self._x = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
-        self._ax = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
 
     def install(self) -> None:
         original = ImplicitSolver._solve
@@ -96,8 +95,8 @@ class Probe:
 
     def _apply(self, solver: ImplicitSolver, x: np.ndarray) -> np.ndarray:
         self._x.assign(x.reshape(-1, 3).astype(np.float32))
-        solver._apply_matrix(self._x, self._ax)
-        return self._ax.numpy().astype(np.float64).ravel()
+        solver._apply_matrix(self._x, solver._ap)
+        return solver._summed(solver._ap).numpy()[:self.model.count].astype(np.float64).ravel()
 
     def compare(self, solver, rhs, dv0, normal, inverse) -> None:
         def apply_a(x):
