@@ -1028,7 +1028,8 @@ def start_conjugate_gradients(rhs: wp.array(dtype=wp.vec3), a_dv: wp.array(dtype
     """From the start ``dv`` (its A dv in ``a_dv``'s ``lanes``: ``compute_lane_sum``): the
     residual b - A dv, filtered (its part along a contact normal is the tool's reaction
     [N s], kept apart), z = p = M^-1 r (the Jacobi preconditioner ``inverse``): Baraff and
-    Witkin's filtered PCG; r.z into scalars[CG_RZ]. Over whole blocks of ``REDUCE_BLOCK`` (``accumulate_in_block``)."""
+    Witkin's filtered PCG; r.z into scalars[CG_RZ]. Over whole blocks of ``REDUCE_BLOCK``
+    (``accumulate_in_block``)."""
     j = wp.tid()
     part = wp.float64(0.0)
     if j < count:
@@ -1046,13 +1047,13 @@ def step_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.arra
                              inverse: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3),
                              p: wp.array(dtype=wp.vec3), ap: wp.array(dtype=wp.vec3),
                              count: int, lanes: int, padded: int, dot: int,
-                             x: wp.array(dtype=wp.vec3),
-                             r: wp.array(dtype=wp.vec3), reaction: wp.array(dtype=wp.vec3),
-                             z: wp.array(dtype=wp.vec3)):
+                             x: wp.array(dtype=wp.vec3), r: wp.array(dtype=wp.vec3),
+                             reaction: wp.array(dtype=wp.vec3), z: wp.array(dtype=wp.vec3)):
     """x += a p, r -= a S A p (S the contact filter; the filtered part goes to the
-    reaction; A p in ``ap``'s ``lanes``), z = M^-1 r with a = (r.z) / (p.A p); nothing once CG is done or where p.A p
-    is not positive. With ``dot`` (Jacobi alone: z is final here), the new r.z into
-    scalars[CG_RZ_NEW]. Over whole blocks of ``REDUCE_BLOCK`` (``accumulate_in_block``)."""
+    reaction; A p in ``ap``'s ``lanes``), z = M^-1 r with a = (r.z) / (p.A p); nothing
+    once CG is done or where p.A p is not positive. With ``dot`` (Jacobi alone: z is final
+    here), the new r.z into scalars[CG_RZ_NEW]. Over whole blocks of ``REDUCE_BLOCK``
+    (``accumulate_in_block``)."""
     j = wp.tid()
     part = wp.float64(0.0)
     pap = scalars[CG_PAP]
