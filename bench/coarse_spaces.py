@@ -149,7 +149,7 @@ def main() -> None:
             p = (p - (4.0 / (3.0 * rho)) * sp.diags(jacobi) @ (a @ p)).tocsr()
         return p, p.T.tocsr(), np.linalg.inv((p.T @ a @ p).toarray())
 
-    rows = [("jacobi", "", 0, count(lambda r: jacobi * r), 1)]
+    rows = [("jacobi", "", 0, 0.0, count(lambda r: jacobi * r), 1)]
     for side in (3, 4, 5):
         for rotations in (False, True):
             for smoothed in (False, True):
@@ -157,7 +157,8 @@ def main() -> None:
                 k = count(lambda r: jacobi * r + p @ (inverse @ (pt @ r)))
                 rows.append(("two-level", f"cubes of {side}, "
                              f"{'rotations' if rotations else 'translations'}, "
-                             f"{'smoothed' if smoothed else 'tentative'}", p.shape[1], k, 1))
+                             f"{'smoothed' if smoothed else 'tentative'}", p.shape[1],
+                             p.nnz / p.shape[0], k, 1))
     for side in (3, 5):
         for rotations in (False, True):
             p, pt, inverse = coarse(side, rotations, True)
@@ -170,7 +171,7 @@ def main() -> None:
 
             rows.append(("V(1,1)", f"cubes of {side}, "
                          f"{'rotations' if rotations else 'translations'}, smoothed",
-                         p.shape[1], count(cycle), 3))
+                         p.shape[1], p.nnz / p.shape[0], count(cycle), 3))
     lines = ["# Coarse spaces richer than the solver's: CG iterations and products with A", "",
              f"Machine: {describe()}. Written by `.venv/bin/python -m bench.coarse_spaces "
              f"--phyxels {args.phyxels}`. One system: the block of {model.count} phyxels "
@@ -179,11 +180,13 @@ def main() -> None:
              f"{asymmetry:.1e} of the largest entry, then symmetrised), rho(D^-1 A) = "
              f"{rho:.2f}; the solver's stopping rule (see the module's docstring). The "
              f"solver's own coarse space here: {solver.coarse_size} unknowns (cubes of "
-             f"{solver.coarse_side}). Products a solve = iterations x products an iteration.",
-             "", "| preconditioner | coarse space | coarse unknowns | iterations | "
-             "products with A a solve |", "|---|---|---:|---:|---:|"]
-    for name, space, size, k, per in rows:
-        lines.append(f"| {name} | {space} | {size} | {k} | {k * per} |")
+             f"{solver.coarse_side}). Products a solve = iterations x products an iteration; "
+             "a smoothed P is not free either: P r and P^T r read its nonzeros (A has "
+             f"{a.nnz / len(b):.0f} a row).",
+             "", "| preconditioner | coarse space | coarse unknowns | P nonzeros a row | "
+             "iterations | products with A a solve |", "|---|---|---:|---:|---:|---:|"]
+    for name, space, size, fill, k, per in rows:
+        lines.append(f"| {name} | {space} | {size} | {fill:.1f} | {k} | {k * per} |")
     print(*lines[-len(rows):], sep="\n")
     write_doc("coarse_spaces-cpu.md", lines)
 
