@@ -333,16 +333,20 @@ def test_the_matrix_product_sums_x_dot_ax_over_every_phyxel_by_blocks(cloud, mon
     assert solver._scalars.numpy()[CG_PAP] == pytest.approx(expected, rel=1e-6)
 
 
+@pytest.mark.parametrize("cpu_blocks", [False, True])
 @pytest.mark.parametrize("lanes", [2, 3, 4])
-def test_the_matrix_product_in_lanes_is_the_one_thread_product(cloud, lanes):
+def test_the_matrix_product_in_lanes_is_the_one_thread_product(cloud, monkeypatch, lanes,
+                                                               cpu_blocks):
     """A x gathered by several threads a phyxel (``lanes``, as on a GPU) sums to the
-    one-thread product, x.A x too, and a step is the same step (the sums' order differs:
-    float32 round-off apart). The cloud's rows are of uneven length, so some lanes of a
-    row have one slot fewer than others."""
+    one-thread product, x.A x too (its blocks of a GPU also run on the CPU with
+    ``enable_cpu_blocks``), and a step is the same step (the sums' order differs: float32
+    round-off apart). The cloud's rows are of uneven length, so some lanes of a row have one
+    slot fewer than others."""
     import warp as wp
 
     from surgical_cut.meshless.kernels import CG_PAP
 
+    monkeypatch.setattr(wp.config, "enable_cpu_blocks", cpu_blocks)
     model, one, rest, *_ = cloud
     assert len(np.unique(model.rev_degree.numpy() % lanes)) > 1
     several = ImplicitSolver(model, [0, 0, 0], 0.0, lanes=lanes)
