@@ -38,6 +38,7 @@ from bench.cg_preconditioners import pcg
 from bench.cutting_speed import FRAME, RATE, scene_with
 from bench.machine import describe, write_doc
 from surgical_cut import Simulation
+from surgical_cut.meshless.implicit import coarse_aggregates
 from surgical_cut.trajectories import make_trajectory
 
 
@@ -90,11 +91,10 @@ def assemble(sim: Simulation) -> sp.csr_matrix:
 
 def aggregate_modes(rest: np.ndarray, spacing: float, side: int,
                     rotations: bool) -> sp.csr_matrix:
-    """Tentative P (3N, modes): each aggregate's translations, and its rotations about its
-    centroid (lever in spacings) when ``rotations``."""
-    cells = np.floor((rest - rest.min(axis=0)) / (side * spacing) + 1e-6).astype(np.int64)
-    _, agg = np.unique(cells, axis=0, return_inverse=True)
-    agg = agg.ravel()
+    """Tentative P (3N, modes): each aggregate's translations (the solver's aggregates,
+    ``coarse_aggregates``), and its rotations about its centroid (lever in spacings) when
+    ``rotations``."""
+    agg = coarse_aggregates(rest, np.zeros(len(rest), bool), spacing, side)[0]
     modes = 6 if rotations else 3
     n = len(rest)
     rows, cols, vals = [], [], []
