@@ -113,7 +113,36 @@ def main(device: str) -> int:
     check("cut block volume", abs(_volume(vv, tt2) - size.prod()) < 1e-3 * size.prod())
     _check_meshless(device, check)
     _check_occlusion(device, check)
+    _check_overlap(device, check)
     return 1 if failures else 0
+
+
+def _check_overlap(device: str, check) -> None:
+    """The default scene's incision with the surface's part of each cut run while the
+    frame's graph replays on the detached stream (``Substepper.frame``'s ``meanwhile``)
+    equals the same frames with the graph on Warp's stream, to CG's round-off."""
+    from surgical_cut import Simulation, default_scene_path, load_scene
+    from surgical_cut.trajectories import make_trajectory
+
+    scene = load_scene(default_scene_path())
+    traj = make_trajectory("incision", scene.bounds, speed=0.02)
+    runs = []
+    for detached in (True, False):
+        sim = Simulation(scene, device=device)
+        if not detached:
+            sim.substepper._detached = None  # where Warp launches, as before the overlap
+        for frame in range(90):
+            for s in np.arange(frame / 60, (frame + 1) / 60, 1e-3):
+                p, q = traj.pose(s)
+                sim.push_tool_pose(s, p[0], q[0])
+            stats = sim.step(1 / 60)
+        runs.append((*sim.surface(), sim.substepper.state.x.numpy(), stats))
+    (v, t, x, stats), (v2, t2, x2, _) = runs
+    moved = np.abs(x - sim.model.rest.numpy()).max()
+    check(f"cut beside the graph == cut before it ({len(t)} triangles, "
+          f"{stats.solver.iterations} CG iterations)",
+          np.array_equal(t, t2) and _closed(t) and np.abs(x - x2).max() <= 1e-3 * moved
+          and np.abs(v - v2).max() <= 1e-3 * moved)
 
 
 def _check_occlusion(device: str, check) -> None:

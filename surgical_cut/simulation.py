@@ -203,6 +203,7 @@ class Simulation:
         if stats.poses:
             stats.timings["poses"] = time.perf_counter() - t0
 
+        rest = np.zeros((0, 3, 3))
         if len(path) >= 2:
             t0 = time.perf_counter()
             tool = self.scene.tool
@@ -212,23 +213,24 @@ class Simulation:
                                       SWEEP_STEP_CELLS * self.scene.resolution.grid_cell)
             rest = self._sweep_to_rest(stations)
             if len(rest):
-                stats.cut = self.body.cut(rest)
-                if stats.cut.new_edges:
-                    self._surface_dirty = True
                 stats.timings["cut"] = time.perf_counter() - t0
                 self._weaken_bonds(rest, stats)
 
         moved = any(not (np.array_equal(p.position, path[0].position)
                          and np.array_equal(p.quat_xyzw, path[0].quat_xyzw)) for p in path[1:])
         if moved or stats.occlusion is not None or self._surface_dirty:
-            self._still_frames = 0  # awake
+            self._still_frames = 0  # awake: a cut always is (it sets stats.occlusion)
         if self._still_frames >= SLEEP_FRAMES:
             stats.solver = SubstepStats(force=np.zeros(3), torque=np.zeros(3))
             self._wrench = (stats.solver.force, stats.solver.torque)
         else:
             t0 = time.perf_counter()
             self._set_tool(path)
-            stats.solver = self.substepper.frame(self._control, dt)
+            # the surface's part of the cut needs nothing the substeps make: it runs while
+            # they do (on a GPU), and its host time counts as the cut's, not the substeps'
+            cut_before = stats.timings.get("cut", 0.0)
+            meanwhile = (lambda: self._cut_surface(rest, stats)) if len(rest) else None
+            stats.solver = self.substepper.frame(self._control, dt, meanwhile)
             self._wrench = (stats.solver.force, stats.solver.torque)
             if self._down is not None and self.frame % PARK_CHECK_FRAMES == 0 and \
                     self.solver.pieces.park(self.substepper.state, self._down,
@@ -236,7 +238,8 @@ class Simulation:
                 stats.pieces = self.solver.pieces.stats
             still = stats.solver.contacts == 0 and stats.solver.max_speed < SLEEP_SPEED
             self._still_frames = self._still_frames + 1 if still else 0
-            stats.timings["substeps"] = time.perf_counter() - t0
+            stats.timings["substeps"] = (time.perf_counter() - t0
+                                         - (stats.timings.get("cut", 0.0) - cut_before))
 
             t0 = time.perf_counter()
             self._deform_surface()
@@ -335,8 +338,19 @@ class Simulation:
                 else self.solver.pieces.stats
             stats.timings["model"] = time.perf_counter() - t0
 
-    def _deform_surface(self) -> None:
-        """Moves the surface with the phyxels: grid nodes by eq. 5, vertices from nodes."""
+    def _cut_surface(self, rest: np.ndarray, stats: FrameStats) -> None:
+        """The part of a cut that only the surface needs: rest-space cut triangles (K, 3, 3)
+        [m] into the splitting cubes, and the surface's nodes past them (``_follow_cuts``).
+        Its host time is added to the cut's."""
+        t0 = time.perf_counter()
+        stats.cut = self.body.cut(rest)
+        if stats.cut.new_edges:
+            self._surface_dirty = True
+        self._follow_cuts()
+        stats.timings["cut"] += time.perf_counter() - t0
+
+    def _follow_cuts(self) -> None:
+        """The surface's node coupling, made or brought past the cuts it has not seen."""
         keys = self.body.node_keys()
         if self._coupling is None:
             self._coupling = NodeCoupling(self.model, self.body.node_positions(),
@@ -348,6 +362,10 @@ class Simulation:
                 self._fresh_cuts[0][1] if len(self._fresh_cuts) == 1 else
                 cut_mesh(np.concatenate([tri for tri, _ in self._fresh_cuts]), self.device))
         self._fresh_cuts = []
+
+    def _deform_surface(self) -> None:
+        """Moves the surface with the phyxels: grid nodes by eq. 5, vertices from nodes."""
+        self._follow_cuts()
         node_u, node_grad = self._coupling.displacements(self.solver, self.substepper.state)
         vertices = self.body.deform(node_u, node_grad)
         if (self._reported is None or len(self._reported) != len(vertices)
@@ -407,12 +425,10 @@ class Simulation:
         stats = FrameStats()
         t0 = time.perf_counter()
         rest = self._to_rest(tri)
-        stats.cut = self.body.cut(rest)
         stats.timings["cut"] = time.perf_counter() - t0
-        if stats.cut.new_edges:
-            self._surface_dirty = True
         if len(rest):
             self._weaken_bonds(rest, stats)
+        self._cut_surface(rest, stats)
         return stats
 
     def reset(self) -> None:

@@ -236,3 +236,22 @@ def test_the_largest_speed_is_taken_a_block_at_a_time_up_to_the_last_phyxel(monk
                            [wp.array(w.astype(np.float32), dtype=wp.vec3), count], [fastest],
                            "cpu")
         assert fastest.numpy()[0] == pytest.approx(speed, rel=1e-6)
+
+
+def test_meanwhile_runs_once_a_frame_and_changes_nothing_the_frame_makes():
+    """Launched (first frame of a kind), captured (second) and replayed (third): the host
+    work of ``meanwhile`` runs once each, and the frames equal frames without it."""
+    from surgical_cut.meshless.streams import detached_stream
+
+    assert detached_stream("cpu") is None  # a CPU's launches run at once: nothing to overlap
+    runs = []
+    for with_work in (True, False):
+        model, solver = clamped_block(damping=5.0)
+        stepper = Substepper(solver)
+        calls = []
+        for _ in range(3):
+            stepper.frame(Control("cpu"), 1 / 60, (lambda: calls.append(1)) if with_work
+                          else None)
+        runs.append((stepper.state.x.numpy(), len(calls)))
+    (x, calls), (x_without, _) = runs
+    assert calls == 3 and np.array_equal(x, x_without)

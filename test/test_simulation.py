@@ -39,6 +39,25 @@ def test_push_queues_and_step_consumes_every_pose(sim):
     assert sim.step(1 / 60).poses == 0
 
 
+def test_a_cutting_frames_stages_add_up_to_no_more_than_the_frame(sim):
+    """The surface's part of a cut runs while the substeps do (on a GPU, beside them) and
+    counts as the cut's time, not again as the substeps'."""
+    import time
+
+    sim.reset()
+    for k in range(30):  # the blade down through the top face
+        sim.push_tool_pose(0.001 * k, [0.0, 0.0, 0.03 - 0.001 * k], [0.0, 0.0, 0.0, 1.0])
+    sim.step(1 / 60)
+    for k in range(17):  # then along x
+        sim.push_tool_pose(0.03 + 0.001 * k, [0.001 * k, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
+    t0 = time.perf_counter()
+    stats = sim.step(1 / 60)
+    frame = time.perf_counter() - t0
+    assert stats.cut is not None and stats.cut.new_edges > 0 and stats.surface_changed
+    assert {"cut", "occlusion", "substeps", "surface"} <= set(stats.timings)
+    assert sum(stats.timings.values()) <= frame
+
+
 def test_idle_frame_skips_poses_and_cut_but_the_body_moves(sim):
     sim.reset()
     first = sim.step(1 / 60)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import warp as wp
@@ -25,6 +26,7 @@ from .kernels import (REDUCE_BLOCK, compute_displacement_gradients, compute_max_
                       compute_strain_energy, integrate_phyxels, pack_frame_record)
 from .model import Model, State
 from .pieces import Pieces
+from .streams import detached_stream
 
 __all__ = ["Control", "Solver", "Substepper", "SubstepStats", "SAFETY", "MAX_SUBSTEPS"]
 
@@ -277,14 +279,23 @@ class Substepper:
         self._fastest = wp.zeros(1, dtype=float, device=solver.model.device)
         self._record = wp.zeros(11, dtype=wp.float64, device=solver.model.device)
         self._graphs: dict[tuple[int, float, float, int], object] = {}
+        #: where a CUDA device replays a frame's graph (``streams``; None: where Warp launches)
+        self._detached = detached_stream(solver.model.device)
         self._seen: set[tuple[int, float, float, int]] = set()
 
     def reset(self) -> None:
         """Back to rest, zero velocity and plastic strain."""
         self.state.assign(self.solver.model.state())
 
-    def frame(self, control: Control, frame_dt: float) -> SubstepStats:
-        """Advances one frame of ``frame_dt`` [s] and returns what happened."""
+    def frame(self, control: Control, frame_dt: float,
+              meanwhile: Callable[[], None] | None = None) -> SubstepStats:
+        """Advances one frame of ``frame_dt`` [s] and returns what happened.
+
+        ``meanwhile``, when given, runs on the host once the frame's work is queued and
+        before its record is read back. On CUDA a captured frame replays on a stream of its
+        own (``detached_stream``), so that the kernels and read-backs of ``meanwhile`` do
+        not wait for it: they overlap the device's frame. It must not touch what the frame
+        reads or writes."""
         solver = self.solver
         stable = solver.stable_dt
         n = max(1, math.ceil(frame_dt / stable - 1e-9))
@@ -297,11 +308,19 @@ class Substepper:
             with wp.ScopedCapture(device=solver.model.device) as capture:
                 self._launch(control, n, dt)
             graph = self._graphs[key] = capture.graph
-        if graph is not None:
+        detached = self._detached if graph is not None else None
+        if detached is not None:  # after what is queued, before the host's read-backs
+            detached.wait_stream(wp.get_stream(solver.model.device))
+            wp.capture_launch(graph, stream=detached)
+        elif graph is not None:
             wp.capture_launch(graph)
         else:  # a frame of a new kind runs launch by launch (and loads the kernels)
             self._launch(control, n, dt)
             self._seen.add(key)
+        if meanwhile is not None:
+            meanwhile()
+        if detached is not None:
+            wp.synchronize_stream(detached)
         record = self._record.numpy()
         sim_time = n * dt
         return SubstepStats(n, dt, sim_time / frame_dt, int(record[0]), int(record[1]),
