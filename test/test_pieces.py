@@ -82,3 +82,26 @@ def test_new_rigid_pieces_within_the_capacity_keep_the_frames_graph(sim):
     assert (v[:, 2] < 0).all()  # they fall
     assert stats.solver.substeps == 1
     sim.reset()
+
+
+@pytest.mark.parametrize("lanes", [2, 3, 4])
+def test_labels_spread_in_lanes_are_the_one_thread_labels(sim, lanes):
+    """A GPU's labelling runs several threads a phyxel, each on every lanes-th bond: the
+    same pieces, each labelled by its smallest index."""
+    from surgical_cut.meshless.pieces import Pieces
+
+    sim.reset()
+    m = sim.model
+    free = np.flatnonzero(m.fixed.numpy() == 0)
+    cut_loose(m, free[[0, 7, 40]])
+    one, several = Pieces(m, lanes=1), Pieces(m, lanes=lanes)
+    assert one.update().pieces == several.update().pieces == 4
+    assert np.array_equal(one.labels.numpy(), several.labels.numpy())
+    sim.reset()
+
+
+def test_lanes_of_the_labelling_must_be_at_least_one(sim):
+    from surgical_cut.meshless.pieces import Pieces
+
+    with pytest.raises(ValueError, match="lanes must be at least 1"):
+        Pieces(sim.model, lanes=0)

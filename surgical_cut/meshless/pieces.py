@@ -22,7 +22,7 @@ import warp as wp
 
 from .model import Model, State
 
-__all__ = ["Pieces", "PieceStats", "RIGID_PHYXELS"]
+__all__ = ["Pieces", "PieceStats", "RIGID_PHYXELS", "LABEL_LANES"]
 
 wp.set_module_options({"enable_backward": False})
 
@@ -46,19 +46,29 @@ class PieceStats:
     parked_pieces: int = 0
 
 
+#: Threads a phyxel in ``spread_piece_labels``, by device: as in the gather of A x
+#: (``implicit.PRODUCT_LANES``), a GPU's threads are few at 100k phyxels and a row's 30
+#: bonds a long chain of reads for one (a round took 85 us on an H100, 8 rounds a labelling,
+#: code at cc169a9); a CPU runs one thread anyway.
+LABEL_LANES = {"cpu": 1, "cuda": 4}
+
+
 @wp.kernel
 def spread_piece_labels(base: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32),
                         stride: int, neighbours: wp.array(dtype=wp.int32),
-                        pair_weights: wp.array(dtype=float), labels: wp.array(dtype=wp.int32),
-                        changed: wp.array(dtype=wp.int32)):
+                        pair_weights: wp.array(dtype=float), count: int, lanes: int,
+                        labels: wp.array(dtype=wp.int32), changed: wp.array(dtype=wp.int32)):
     """One round of min-label spreading over bonds, both ways, plus a pointer jump; at the
     fixed point each phyxel holds the smallest index of its piece. A label is pushed only
     to a neighbour that holds a larger one: after the first rounds most hold the same, and
-    an atomic a bond cost more than the reads."""
-    i = wp.tid()
+    an atomic a bond cost more than the reads. Launched over ``lanes`` * ``count``
+    threads: thread lane * count + i takes every lanes-th bond of phyxel i from the
+    lane-th (the minimum is the same whichever thread finds it)."""
+    lane = wp.tid() // count
+    i = wp.tid() - lane * count
     own = labels[i]
     best = wp.min(own, labels[own])
-    for s in range(degree[i]):
+    for s in range(lane, degree[i], lanes):
         k = base[i] + s * stride
         if pair_weights[k] > 0.0:
             j = neighbours[k]
@@ -148,11 +158,19 @@ class Pieces:
     rigid pieces within it is assigned in place, so that the frames after a cut that cuts
     a phyxel loose still replay their graph (on the 100k block, a new graph a few frames
     apart: each first frame of a kind runs uncaptured, its CG launch by launch).
+
+    Args:
+        model: the body.
+        lanes: threads a phyxel in the labelling (None: ``LABEL_LANES`` of the device).
     """
 
-    def __init__(self, model: Model):
+    def __init__(self, model: Model, lanes: int | None = None):
         self.model = model
         d = model.device
+        self.lanes = LABEL_LANES["cuda" if wp.get_device(d).is_cuda else "cpu"] \
+            if lanes is None else int(lanes)
+        if self.lanes < 1:
+            raise ValueError(f"lanes must be at least 1, got {lanes!r}")
         n = max(model.count, 1)
         self.labels = wp.zeros(n, dtype=wp.int32, device=d)
         self.piece = wp.full(n, -1, dtype=wp.int32, device=d)
@@ -206,9 +224,9 @@ class Pieces:
         while changed:  # a few rounds per check: the jumps halve the distances
             self._changed.zero_()
             for _ in range(4):
-                wp.launch(spread_piece_labels, dim=m.count,
+                wp.launch(spread_piece_labels, dim=self.lanes * m.count,
                           inputs=[m.edge_base, m.degree, m.edge_stride, m.neighbours,
-                                  m.pair_weights],
+                                  m.pair_weights, m.count, self.lanes],
                           outputs=[self.labels, self._changed], device=m.device)
             changed = int(self._changed.numpy()[0])
 
