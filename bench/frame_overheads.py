@@ -43,13 +43,16 @@ def _stage() -> str:
     if frame is None or callee is None:
         return "other"
     name, called = frame.f_code.co_name, callee.f_code.co_name
-    if name in ("_sweep_to_rest", "_inside_grid"):
+    while name in ("_follow_cuts", "_all_cuts"):  # helpers: their caller's stage
+        frame = frame.f_back
+        name = frame.f_code.co_name
+    if name in ("_sweep_to_rest", "_inside_grid", "_cut_surface"):
         return "cut"
     if name == "_weaken_bonds":
         return "occlusion" if "occlusion" in callee.f_code.co_filename else "model"
     if name == "_set_tool":
         return "substeps"
-    if name in ("_deform_surface", "_all_cuts"):
+    if name == "_deform_surface":
         return "surface"
     if name == "step":
         return {"cut": "cut", "frame": "substeps", "park": "substeps"}.get(called, "other")
