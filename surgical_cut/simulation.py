@@ -15,7 +15,8 @@ The surface is the splitting-cubes surface of the scene's shape and of every cut
 the blade cuts along its sweep between consecutive poses, mapped from the deformed tissue
 back to rest space. Occlusion disks weaken the bonds of the phyxel pairs the cut passes
 between, the moment matrices of those phyxels are refitted, and pieces cut off small move
-rigidly. The meshless solver (phyxels) deforms the body under gravity, the fixed region and
+rigidly. The splitting cubes and the surface's node coupling take the cut while the
+substeps run: the solver needs nothing from them, and on a GPU the two overlap. The meshless solver (phyxels) deforms the body under gravity, the fixed region and
 the tool's contact, and the surface follows it through its grid nodes (eq. 5), each node
 driven only by the phyxels it sees past the cuts.
 """
@@ -108,13 +109,15 @@ class ToolPose:
 class FrameStats:
     """What one :meth:`Simulation.step` did.
 
-    ``timings``: seconds per stage that ran this frame (see ``STAGES``); ``poses``: tool poses
-    consumed; ``cut``: what the blade's sweep did (None when the tool did not move);
-    ``occlusion``: the disks the sweep's triangles touched and the bonds they weakened, and
-    ``pieces``: the body's pieces after the refit (both None when nothing was cut);
-    ``solver``: the frame's substeps (counts of inverted, speed-clamped and contact phyxels,
-    slow motion; 0 substeps while the body sleeps); ``surface_changed``: whether :meth:`Simulation.surface` differs from the
-    last frame; ``triangles``: the surface's triangle count after the frame.
+    ``timings``: seconds per stage that ran this frame (see ``STAGES``; the host's time
+    in each, which add up to the frame: the cut's surface part, run during the substeps,
+    counts as the cut's); ``poses``: tool poses consumed; ``cut``: what the blade's sweep
+    did (None when the tool did not move); ``occlusion``: the disks the sweep's triangles
+    touched and the bonds they weakened, and ``pieces``: the body's pieces after the refit
+    (both None when nothing was cut); ``solver``: the frame's substeps (counts of
+    inverted, speed-clamped and contact phyxels, slow motion; 0 substeps while the body
+    sleeps); ``surface_changed``: whether :meth:`Simulation.surface` differs from the last
+    frame; ``triangles``: the surface's triangle count after the frame.
     """
 
     timings: dict[str, float] = field(default_factory=dict)
