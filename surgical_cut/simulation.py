@@ -16,9 +16,10 @@ the blade cuts along its sweep between consecutive poses, mapped from the deform
 back to rest space. Occlusion disks weaken the bonds of the phyxel pairs the cut passes
 between, the moment matrices of those phyxels are refitted, and pieces cut off small move
 rigidly. The splitting cubes and the surface's node coupling take the cut while the
-substeps run: the solver needs nothing from them, and on a GPU the two overlap. The meshless solver (phyxels) deforms the body under gravity, the fixed region and
-the tool's contact, and the surface follows it through its grid nodes (eq. 5), each node
-driven only by the phyxels it sees past the cuts.
+substeps run: the solver needs nothing from them, and on a GPU the two overlap. The
+meshless solver (phyxels) deforms the body under gravity, the fixed region and the tool's
+contact, and the surface follows it through its grid nodes (eq. 5), each node driven only
+by the phyxels it sees past the cuts.
 """
 
 from __future__ import annotations
