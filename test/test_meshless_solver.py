@@ -255,3 +255,16 @@ def test_meanwhile_runs_once_a_frame_and_changes_nothing_the_frame_makes():
         runs.append((stepper.state.x.numpy(), len(calls)))
     (x, calls), (x_without, _) = runs
     assert calls == 3 and np.array_equal(x, x_without)
+
+
+def test_a_frame_whose_meanwhile_raises_passes_the_error_on_and_the_next_frame_runs():
+    model, solver = clamped_block(damping=5.0)
+    stepper = Substepper(solver)
+
+    def fails():
+        raise RuntimeError("host work failed")
+
+    with pytest.raises(RuntimeError, match="host work failed"):
+        stepper.frame(Control("cpu"), 1 / 60, fails)
+    assert stepper.frame(Control("cpu"), 1 / 60).substeps > 0
+    assert np.isfinite(stepper.state.x.numpy()).all()

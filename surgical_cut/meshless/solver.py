@@ -317,10 +317,12 @@ class Substepper:
         else:  # a frame of a new kind runs launch by launch (and loads the kernels)
             self._launch(control, n, dt)
             self._seen.add(key)
-        if meanwhile is not None:
-            meanwhile()
-        if detached is not None:
-            wp.synchronize_stream(detached)
+        try:
+            if meanwhile is not None:
+                meanwhile()
+        finally:  # even when it raised: the frame is done before anything touches it again
+            if detached is not None:
+                wp.synchronize_stream(detached)
         record = self._record.numpy()
         sim_time = n * dt
         return SubstepStats(n, dt, sim_time / frame_dt, int(record[0]), int(record[1]),
