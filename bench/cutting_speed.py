@@ -136,7 +136,10 @@ def main() -> None:
                          + " | ".join(f"{median(frames, s):.2f}" for s in stages) + " |")
         print(*lines[-3:], sep="\n")
     lines += ["", "Stages that did not run in a frame count 0 there (idle frames cast no ray; "
-              "asleep ones run no substep either).", "", "Against issue 5's goals (60 frames/s "
+              "asleep ones run no substep either). Each stage is the host's time in it: the "
+              "cut's surface part (splitting cubes, node coupling) runs while the substeps do "
+              "and counts as the cut's; on a GPU it overlaps the device's solve.", "",
+              "Against issue 5's goals (60 frames/s "
               "for the default scene on the 2-core CPU; 4 ms for the 100k block on an H100):",
               ""] + goals
     write_doc(f"cutting_speed-{kind}.md", lines)
