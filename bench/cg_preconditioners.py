@@ -95,8 +95,7 @@ class Probe:
 
     def _apply(self, solver: ImplicitSolver, x: np.ndarray) -> np.ndarray:
         self._x.assign(x.reshape(-1, 3).astype(np.float32))
-        solver._apply_matrix(self._x, solver._ap)
-        return solver._summed(solver._ap).numpy()[:self.model.count].astype(np.float64).ravel()
+        return solver.matrix_action(self._x).ravel()
 
     def compare(self, solver, rhs, dv0, normal, inverse) -> None:
         def apply_a(x):

@@ -75,8 +75,7 @@ def assemble(sim: Simulation) -> sp.csr_matrix:
             e = np.zeros((model.count, 3), np.float32)
             e[members, axis] = 1.0
             x.assign(e)
-            solver._apply_matrix(x, solver._ap)
-            y = solver._summed(solver._ap).numpy()[:model.count].astype(np.float64)
+            y = solver.matrix_action(x)
             hit = np.flatnonzero(np.abs(y).sum(axis=1) > 0)
             dist, owner = near.query(rest[hit], distance_upper_bound=reach * (1 + 1e-6))
             hit, owner = hit[np.isfinite(dist)], owner[np.isfinite(dist)]

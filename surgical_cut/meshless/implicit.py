@@ -308,7 +308,18 @@ class ImplicitSolver(Solver):
         p = wp.array(np.asarray(p, np.float32), dtype=wp.vec3, device=m.device)
         self._stiffness(p)
         self._gather(p, self._ap, 0.0, 1.0, -1)
-        return self._summed(self._ap).numpy()[:m.count].astype(np.float64)
+        return self._product_on_host()
+
+    def matrix_action(self, x: wp.array) -> np.ndarray:
+        """A x [N s] (N, 3) for velocities ``x`` [m/s] (N,) vec3 on the device, A the
+        matrix of the last step (its tangents and length; for tests and benches, copies
+        out)."""
+        self._apply_matrix(x, self._ap)
+        return self._product_on_host()
+
+    def _product_on_host(self) -> np.ndarray:
+        """The product in ``_ap``'s lanes, summed, on the host (N, 3) float64."""
+        return self._summed(self._ap).numpy()[:self.model.count].astype(np.float64)
 
     def _tangents(self, x: wp.array, plastic: wp.array) -> None:
         """The frozen F, S+ and cof F of positions ``x`` (``compute_phyxel_tangents``)."""
