@@ -291,11 +291,16 @@ def test_burst_of_10k_poses_is_counted_and_survived(rclpy_context, ros_env, proc
             msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 1000 * (k + 1)
             pub.publish(msg)
         # losses are counted from gaps in the sequence numbers, so a burst's last pose lost
-        # in transit shows only when the stream goes on: one more pose, after a pause
-        time.sleep(1.0)
-        msg.header.stamp.sec, msg.header.stamp.nanosec = 2, 0
-        pub.publish(msg)
-        n += 1
+        # in transit shows only when the stream goes on: one more pose, after a pause. Best
+        # effort may lose that one too (a CI run did, its sockets still full of the burst),
+        # so until one is seen; each lost one then shows as a gap before the next.
+        for k in range(5):
+            time.sleep(1.0)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 2 + k, 0
+            pub.publish(msg)
+            n += 1
+            if checker.spin_until(checker.node, lambda: _settled(checker.status, n), 10.0):
+                break
         checker.wait(lambda: _settled(checker.status, n), 30.0, "the node", [node])
         s = checker.status
     finally:
