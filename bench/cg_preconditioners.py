@@ -6,8 +6,9 @@ again in numpy with each preconditioner, stopping as the solver does: when r.z (
 preconditioner's own) falls to the floor, or to CG_TOLERANCE^2 of Jacobi's r.z at the
 start:
 
-- ``jacobi``: D^-1 r, what the solver used before its coarse space;
-- ``two-level``: additive, D^-1 r + P (P^T A P)^-1 P^T r, P the translations of aggregates
+- ``jacobi``: B^-1 r, the solver's block-Jacobi preconditioner alone (B: A's 3 x 3
+  diagonal blocks);
+- ``two-level``: additive, B^-1 r + P (P^T A P)^-1 P^T r, P the translations of aggregates
   of 2 x 2 x 2 phyxels (fixed ones left out), the coarse operator probed from A this frame;
 - ``two-level, stale``: the same with the coarse operator of the first frame, never rebuilt;
 - ``the solver``: its own count (two-level, aggregates of ``COARSE_SIDES``, the operator of
@@ -23,6 +24,7 @@ from __future__ import annotations
 import statistics
 
 import numpy as np
+import scipy.sparse as sp
 import warp as wp
 
 from bench.machine import describe, write_doc
@@ -39,12 +41,12 @@ METHODS = ("jacobi", "two-level", "two-level, stale", "the solver")
 def pcg(apply_a, b, x0, precondition, jacobi, filtered, tolerance2, floor,
         max_iterations=1000) -> int:
     """Iterations of filtered PCG from ``x0`` until r.z <= max(tolerance2 r0.J r0, floor),
-    J the Jacobi preconditioner (the (3N,) inverse diagonal ``jacobi``)."""
+    J the Jacobi preconditioner (``jacobi``, (3N, 3N))."""
     x = x0.copy()
     r = filtered(b - apply_a(x))
     z = filtered(precondition(r))
     p, rz = z.copy(), r @ z
-    stop = max(tolerance2 * (r @ (jacobi * r)), floor)
+    stop = max(tolerance2 * (r @ (jacobi @ r)), floor)
     for k in range(max_iterations + 1):
         if rz <= stop:
             return k
@@ -56,6 +58,12 @@ def pcg(apply_a, b, x0, precondition, jacobi, filtered, tolerance2, floor,
         rz, rz_old = r @ z, rz
         p = z + (rz / rz_old) * p
     return max_iterations
+
+
+def block_jacobi(inverse: np.ndarray) -> sp.csr_matrix:
+    """B^-1 (3N, 3N), block-diagonal, of its inverse 3 x 3 blocks ``inverse`` (N, 3, 3)."""
+    n = len(inverse)
+    return sp.bsr_matrix((inverse, np.arange(n), np.arange(n + 1)), shape=(3 * n, 3 * n)).tocsr()
 
 
 class Probe:
@@ -86,7 +94,7 @@ class Probe:
             system = (solver._rhs.numpy().astype(np.float64).ravel(),
                       solver._dv.numpy().astype(np.float64).ravel(),
                       solver._normal.numpy().astype(np.float64),
-                      np.repeat(solver._inverse.numpy().astype(np.float64), 3))
+                      solver._inverse.numpy().astype(np.float64))
             original(solver)
             probe.counts["the solver"].append(int(solver._count.numpy()[0]))
             probe.compare(solver, *system)
@@ -112,12 +120,13 @@ class Probe:
             self._stale = fresh
         floor = solver.floor ** 2 * solver._gravity_scale * solver._dt ** 2
         tolerance2 = solver.tolerance ** 2
+        jacobi = block_jacobi(inverse)
         for name, inverse_coarse in (("jacobi", None), ("two-level", fresh),
                                      ("two-level, stale", self._stale)):
             def precondition(r, ci=inverse_coarse):
-                z = inverse * r
+                z = jacobi @ r
                 return z if ci is None else z + p @ (ci @ (p.T @ r))
-            self.counts[name].append(pcg(apply_a, rhs, dv0, precondition, inverse, filtered,
+            self.counts[name].append(pcg(apply_a, rhs, dv0, precondition, jacobi, filtered,
                                          tolerance2, floor))
 
 
@@ -148,9 +157,9 @@ def main() -> None:
              "with each preconditioner, stopping as the solver does (see the module's "
              f"docstring). Coarse space: {probe.coarse_dofs} dofs (translations of "
              f"{AGGREGATE} x {AGGREGATE} x {AGGREGATE}-phyxel aggregates); the solver's own: "
-             f"{sim.solver.coarse_size} dofs. Before the solver had a coarse space, the "
-             "numpy Jacobi counts matched its own to within 3 iterations. The systems are "
-             "those along the solver's own path. A count is not an accuracy: r.z with a coarse "
+             f"{sim.solver.coarse_size} dofs. Jacobi is the solver's own, its 3 x 3 diagonal "
+             "blocks. The systems are those along the solver's own path. A count is not an "
+             "accuracy: r.z with a coarse "
              "part weighs the smooth residual that Jacobi's leaves out, so at the floor a "
              "two-level solve is the more accurate (the settled default block: 0.5 um from a "
              "tightly converged sag, Jacobi's 4.2 um). Iterations only: what an iteration "

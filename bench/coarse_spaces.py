@@ -7,14 +7,14 @@ along the incision (``A dv = b`` of the frame's step: the solver's frozen tangen
 right-hand side; no contact, since the incision's blade only cuts). It assembles A there,
 its free rows and columns, by products with A, one colour of phyxels and one axis at a
 time. Then it solves the system in numpy with each preconditioner, stopping as the solver
-does (``bench.cg_preconditioners.pcg``; Jacobi here is A's exact diagonal, where the solver
-uses an estimate):
+does (``bench.cg_preconditioners.pcg``; Jacobi here is the solver's, A's 3 x 3 diagonal
+blocks B):
 
-- ``jacobi``: D^-1 r;
-- ``two-level``: additive, D^-1 r + P (P^T A P)^-1 P^T r, P of aggregates (cubes of
+- ``jacobi``: B^-1 r;
+- ``two-level``: additive, B^-1 r + P (P^T A P)^-1 P^T r, P of aggregates (cubes of
   ``side`` spacings: the solver's kind), with translations or also rotations (6 modes an
-  aggregate), tentative or smoothed (P <- (I - 4 / (3 rho) D^-1 A) P, rho the largest
-  eigenvalue of D^-1 A: smoothed aggregation);
+  aggregate), tentative or smoothed (P <- (I - 4 / (3 rho) B^-1 A) P, rho the largest
+  eigenvalue of B^-1 A: smoothed aggregation);
 - ``V(1,1)``: multiplicative, a damped Jacobi sweep, the smoothed coarse correction, a
   sweep; 3 products with A an iteration (the second sweep's, the coarse residual's and CG's
   own).
@@ -34,7 +34,7 @@ import scipy.sparse as sp
 import warp as wp
 from scipy.spatial import cKDTree
 
-from bench.cg_preconditioners import pcg
+from bench.cg_preconditioners import block_jacobi, pcg
 from bench.cutting_speed import FRAME, RATE, scene_with
 from bench.machine import describe, write_doc
 from surgical_cut import Simulation
@@ -88,6 +88,15 @@ def assemble(sim: Simulation) -> sp.csr_matrix:
                          shape=(n, n))
 
 
+def diagonal_blocks(a: sp.csr_matrix) -> np.ndarray:
+    """The 3 x 3 diagonal blocks (N, 3, 3) of ``a`` (3N, 3N)."""
+    coo = a.tocoo()
+    own = coo.row // 3 == coo.col // 3
+    blocks = np.zeros((a.shape[0] // 3, 3, 3))
+    blocks[coo.row[own] // 3, coo.row[own] % 3, coo.col[own] % 3] = coo.data[own]
+    return blocks
+
+
 def aggregate_modes(rest: np.ndarray, spacing: float, side: int,
                     rotations: bool) -> sp.csr_matrix:
     """Tentative P (3N, modes): each aggregate's translations (the solver's aggregates,
@@ -130,10 +139,10 @@ def main() -> None:
     a = (0.5 * (full + full.T))[dof][:, dof].tocsr()
     b = solver._rhs.numpy().astype(np.float64).ravel()[dof]
     rest = model.rest.numpy().astype(np.float64)[free]
-    jacobi = 1.0 / a.diagonal()
+    jacobi = block_jacobi(np.linalg.inv(diagonal_blocks(a)))
     v = np.random.default_rng(0).normal(size=len(b))
-    for _ in range(50):  # power iteration for rho(D^-1 A)
-        v = jacobi * (a @ v)
+    for _ in range(50):  # power iteration for rho(B^-1 A)
+        v = jacobi @ (a @ v)
         rho = np.linalg.norm(v)
         v /= rho
     floor = solver.floor ** 2 * solver._gravity_scale * solver._dt ** 2
@@ -145,15 +154,15 @@ def main() -> None:
     def coarse(side: int, rotations: bool, smoothed: bool):
         p = aggregate_modes(rest, model.spacing, side, rotations)
         if smoothed:
-            p = (p - (4.0 / (3.0 * rho)) * sp.diags(jacobi) @ (a @ p)).tocsr()
+            p = (p - (4.0 / (3.0 * rho)) * jacobi @ (a @ p)).tocsr()
         return p, p.T.tocsr(), np.linalg.inv((p.T @ a @ p).toarray())
 
-    rows = [("jacobi", "", 0, 0.0, count(lambda r: jacobi * r), 1)]
+    rows = [("jacobi", "", 0, 0.0, count(lambda r: jacobi @ r), 1)]
     for side in (3, 4, 5):
         for rotations in (False, True):
             for smoothed in (False, True):
                 p, pt, inverse = coarse(side, rotations, smoothed)
-                k = count(lambda r: jacobi * r + p @ (inverse @ (pt @ r)))
+                k = count(lambda r: jacobi @ r + p @ (inverse @ (pt @ r)))
                 rows.append(("two-level", f"cubes of {side}, "
                              f"{'rotations' if rotations else 'translations'}, "
                              f"{'smoothed' if smoothed else 'tentative'}", p.shape[1],
@@ -164,9 +173,9 @@ def main() -> None:
             omega = 1.0 / rho
 
             def cycle(r):
-                x = omega * jacobi * r
+                x = omega * (jacobi @ r)
                 x += p @ (inverse @ (pt @ (r - a @ x)))
-                return x + omega * jacobi * (r - a @ x)
+                return x + omega * (jacobi @ (r - a @ x))
 
             rows.append(("V(1,1)", f"cubes of {side}, "
                          f"{'rotations' if rotations else 'translations'}, smoothed",
@@ -176,7 +185,7 @@ def main() -> None:
              f"--phyxels {args.phyxels}`. One system: the block of {model.count} phyxels "
              f"({len(free)} free) halfway along the incision, A assembled by products "
              f"({a.nnz / len(b):.0f} nonzeros a row; the free block symmetric to "
-             f"{asymmetry:.1e} of the largest entry, then symmetrised), rho(D^-1 A) = "
+             f"{asymmetry:.1e} of the largest entry, then symmetrised), rho(B^-1 A) = "
              f"{rho:.2f}; the solver's stopping rule (see the module's docstring). The "
              f"solver's own coarse space here: {solver.coarse_size} unknowns (cubes of "
              f"{solver.coarse_side}). Products a solve = iterations x products an iteration; "

@@ -102,10 +102,12 @@ def test_one_step_matches_the_oracle_backward_euler_step():
     # float32 forces are good to about 2e-3 of the largest (test_meshless_kernels)
     np.testing.assert_allclose(out.v.numpy(), v2, atol=3e-3 * np.abs(v2).max())
     np.testing.assert_allclose(out.x.numpy(), x2, atol=3e-3 * np.abs(v2).max() * dt)
-    # at the default tolerance CG stops early, within a percent of the step
+    # at the default tolerance CG stops early, within a few percent of the step: this
+    # white-noise state is all stiff modes, where the block-Jacobi norm stops at 2.3 % (the
+    # isotropic diagonal it replaced: 0.7 %); along the incision it is the nearer of the two
     solver = ImplicitSolver(model, gravity, 3.0)
     solver.step(state, out, Control("cpu"), dt)
-    np.testing.assert_allclose(out.v.numpy(), v2, atol=1e-2 * np.abs(v2).max())
+    np.testing.assert_allclose(out.v.numpy(), v2, atol=3e-2 * np.abs(v2).max())
 
 
 def test_backward_euler_never_adds_energy_without_damping_or_loads():
@@ -308,6 +310,35 @@ def test_the_coarse_operator_probed_a_colour_at_a_time_is_p_t_a_p(monkeypatch, c
                                rtol=1e-3, atol=1e-3 * np.abs(solver._coarse_z.numpy()).max())
 
 
+@pytest.mark.parametrize("body", ["jittered", "clamped"])
+def test_the_block_jacobi_preconditioner_inverts_the_diagonal_blocks_of_a(cloud, body):
+    """The preconditioner is the inverse of A's exact 3 x 3 diagonal blocks at a strained
+    state (stresses of both signs, so S+ drops some) with damping, A probed column by
+    column through the solver's own product; identity on fixed phyxels (the clamped
+    block's ends)."""
+    import warp as wp
+
+    model = cloud[0] if body == "jittered" else clamped_block(spacing=0.004)[0]
+    rest = model.rest.numpy().astype(np.float64)
+    solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 3.0)
+    state = strained(model, rest + np.random.default_rng(8).normal(size=rest.shape) * 3e-4)
+    solver.step(state, model.state(), Control("cpu"), 1.0 / 60.0)
+    blocks = np.zeros((model.count, 3, 3))
+    for axis in range(3):
+        for j in range(model.count):
+            e = np.zeros((model.count, 3), np.float32)
+            e[j, axis] = 1.0
+            blocks[j, :, axis] = solver.matrix_action(wp.array(e, dtype=wp.vec3))[j]
+    inverse = solver._inverse.numpy().astype(np.float64)
+    fixed = model.fixed.numpy() != 0
+    assert fixed.any() == (body == "clamped")
+    np.testing.assert_array_equal(inverse[fixed], np.broadcast_to(np.eye(3), (fixed.sum(), 3, 3)))
+    free = inverse[~fixed] @ blocks[~fixed]
+    np.testing.assert_allclose(free, np.broadcast_to(np.eye(3), free.shape), atol=1e-4)
+    # not a multiple of the identity: the stiffness couples the axes
+    assert (np.abs(blocks[~fixed, 0, 1]) > 1e-2 * blocks[~fixed, 0, 0]).mean() > 0.5
+
+
 @pytest.mark.parametrize("cpu_blocks", [False, True])
 def test_the_matrix_product_sums_x_dot_ax_over_every_phyxel_by_blocks(cloud, monkeypatch,
                                                                       cpu_blocks):
@@ -365,14 +396,16 @@ def test_the_matrix_product_in_lanes_is_the_one_thread_product(cloud, monkeypatc
     assert dots[1] == pytest.approx(dots[0], rel=1e-5)
 
     # CG run to convergence: stopped at the default tolerance, the two would stop at
-    # different iterations
+    # different iterations. Converged, each is float32 round-off from a float64 solve of
+    # this stiff cloud (A's condition 4e4): 6e-5 of the largest, in opposite directions
     state = strained(model, rest + np.random.default_rng(7).normal(size=rest.shape) * 1e-4)
     outs = [model.state(), model.state()]
     for k, out in enumerate(outs):
-        solver = ImplicitSolver(model, [0, 0, 0], 0.0, tolerance=1e-6, lanes=[1, lanes][k])
+        solver = ImplicitSolver(model, [0, 0, 0], 0.0, tolerance=1e-6, floor=1e-6,
+                               lanes=[1, lanes][k])
         solver.step(state, out, Control("cpu"), 1.0 / 60.0)
     np.testing.assert_allclose(outs[1].v.numpy(), outs[0].v.numpy(), rtol=0,
-                               atol=1e-4 * np.abs(outs[0].v.numpy()).max())
+                               atol=2e-4 * np.abs(outs[0].v.numpy()).max())
 
 
 def test_lanes_must_be_at_least_one(cloud):

@@ -41,7 +41,7 @@ import warp as wp
 
 from .kernels import (CG_PAP, CG_RZ, CG_RZ_NEW, REDUCE_BLOCK, advance_implicit_phyxels,
                       apply_coarse_inverse, apply_implicit_matrix, apply_phyxel_stiffness,
-                      clear_scalar, close_conjugate_gradients, compute_implicit_diagonal,
+                      clear_scalar, close_conjugate_gradients, compute_implicit_block_inverse,
                       compute_implicit_rhs, compute_phyxel_tangents, fill_coarse_probe,
                       limit_conjugate_gradients, predict_tool_contact,
                       prolong_coarse_correction, restrict_to_coarse,
@@ -207,7 +207,7 @@ class ImplicitSolver(Solver):
         self._product = self._ap if self.lanes == 1 else wp.zeros(n, dtype=wp.vec3, device=d)
         self._normal = wp.zeros(n, dtype=wp.vec3, device=d)
         self._reaction = wp.zeros(n, dtype=wp.vec3, device=d)
-        self._inverse = wp.ones(n, dtype=float, device=d)
+        self._inverse = wp.zeros(n, dtype=wp.mat33, device=d)  # block-Jacobi, [1/kg]
         self._scalars = wp.zeros(4, dtype=wp.float64, device=d)
         self._count = wp.zeros(1, dtype=wp.int32, device=d)
         self._going = wp.zeros(1, dtype=wp.int32, device=d)
@@ -239,8 +239,6 @@ class ImplicitSolver(Solver):
         self._coarse_r = wp.zeros(4 * quads, dtype=float, device=d)
         self._coarse_z = wp.zeros(c, dtype=float, device=d)
         self._coarse_dt: float | None = None  # the step length A_c was probed for
-        #: P-wave modulus [Pa], for the preconditioner's estimate of K's diagonal
-        self._modulus = model.lam_stvk + model.kv + 2.0 * model.mu
         #: sum m |g|^2 [kg m^2/s^4]: the gravity step's r.z is this times dt^2
         g = np.array(self.gravity, np.float64)
         self._gravity_scale = float(model.mass.numpy().astype(np.float64).sum() * (g @ g))
@@ -281,10 +279,12 @@ class ImplicitSolver(Solver):
                           m.rev_edge, m.rev_owner, m.rev_d, m.rev_c, self.gravity,
                           self.damping, dt],
                   outputs=[self._rhs], device=d)
-        wp.launch(compute_implicit_diagonal, dim=m.count,
-                  inputs=[m.d, m.d_sum, m.mass, m.fixed, m.rev_base, m.rev_degree,
-                          m.edge_stride, m.rev_edge, m.slot_owner, m.elastic_volume,
-                          self._modulus, 1.0 + self.damping * dt, dt * dt],
+        wp.launch(compute_implicit_block_inverse, dim=m.count,
+                  inputs=[m.rest, m.mass, m.fixed, m.edge_base, m.degree, m.edge_stride, m.c,
+                          m.d_sum, m.c_moment, m.c_sum, m.rev_base, m.rev_degree, m.rev_owner,
+                          m.rev_d, m.rev_c, m.elastic_volume, m.lam_stvk, m.mu, m.kv, m.ks,
+                          self._deformation, self._stress, self._cofactor,
+                          1.0 + self.damping * dt, dt * dt],
                   outputs=[self._inverse], device=d)
         wp.launch(predict_tool_contact, dim=m.count,
                   inputs=[state_in.x, state_in.v, state_in.pressing, m.fixed, dt, control.tool,

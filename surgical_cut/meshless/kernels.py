@@ -878,29 +878,68 @@ def compute_implicit_rhs(v: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec
     rhs[j] = dt * (f + m * gravity - (damping * m) * v[j]) + (dt * dt) * kv
 
 
+@wp.func
+def compute_block_stiffness(g: wp.vec3, f: wp.mat33, stress: wp.mat33, cofactor: wp.mat33,
+                            lam_stvk: float, mu: float, kv: float):
+    """The 3 x 3 stiffness [Pa / m^2] (times the row's volume: [N/m]) that a row with
+    frozen F, S+ and cof F (``compute_phyxel_tangents``) gives the phyxel whose coefficient
+    in its dD is ``g`` [1/m]: dD : dP of ``apply_phyxel_stiffness`` for dD = e_a g^T,
+    e_b g^T, i.e. (g.S+ g) I + (lam + mu) h h^T + mu |g|^2 F F^T + kv q q^T, h = F g,
+    q = cof F g."""
+    h = f * g
+    q = cofactor * g
+    return wp.dot(g, stress * g) * wp.identity(n=3, dtype=float) + \
+        (lam_stvk + mu) * wp.outer(h, h) + (mu * wp.dot(g, g)) * (f * wp.transpose(f)) + \
+        kv * wp.outer(q, q)
+
+
 @wp.kernel
-def compute_implicit_diagonal(d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
-                              mass: wp.array(dtype=float), fixed: wp.array(dtype=wp.int32),
-                              rev_base: wp.array(dtype=wp.int32),
-                              rev_degree: wp.array(dtype=wp.int32), stride: int,
-                              rev_edge: wp.array(dtype=wp.int32),
-                              slot_owner: wp.array(dtype=wp.int32),
-                              volume: wp.array(dtype=float), modulus: float, mass_scale: float,
-                              dt2: float, inverse: wp.array(dtype=float)):
-    """Jacobi preconditioner of the implicit matrix: 1 / (mass_scale m_j + dt2 k_j) [1/kg],
-    k_j = modulus sum_i vol_i |coefficient of u_j in D_i|^2 [N/m] an isotropic estimate of
-    the diagonal of K (``modulus`` [Pa] the P-wave modulus). (The exact 3 x 3 diagonal
-    blocks were tried: 6 % fewer iterations on the default scene, each dearer.)"""
+def compute_implicit_block_inverse(rest: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float),
+                                   fixed: wp.array(dtype=wp.int32),
+                                   base: wp.array(dtype=wp.int32),
+                                   degree: wp.array(dtype=wp.int32), stride: int,
+                                   c: wp.array(dtype=float), d_sum: wp.array(dtype=wp.vec3),
+                                   c_moment: wp.array(dtype=wp.mat33),
+                                   c_sum: wp.array(dtype=wp.vec3),
+                                   rev_base: wp.array(dtype=wp.int32),
+                                   rev_degree: wp.array(dtype=wp.int32),
+                                   rev_owner: wp.array(dtype=wp.int32),
+                                   rev_d: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float),
+                                   volume: wp.array(dtype=float), lam_stvk: float, mu: float,
+                                   kv: float, ks: float, deformation: wp.array(dtype=wp.mat33),
+                                   stress: wp.array(dtype=wp.mat33),
+                                   cofactor: wp.array(dtype=wp.mat33), mass_scale: float,
+                                   dt2: float, inverse: wp.array(dtype=wp.mat33)):
+    """Block-Jacobi preconditioner of the implicit matrix: the inverse [1/kg] of
+    A_jj = mass_scale m_j I + dt2 K_jj, K_jj the exact 3 x 3 diagonal block of the
+    stiffness ``apply_phyxel_stiffness`` applies [N/m]: phyxel j's own row (its coefficient
+    -d_sum) and every row listing it (``compute_block_stiffness``), and the stabilisation's
+    ks vol_i sum_k c_ik (dp_k - dD_i x_ik)^2 of a unit dp_j (isotropic); identity for fixed
+    phyxels. (An isotropic estimate of K_jj, modulus sum |d|^2, was within 0.2-0.9 of
+    it; on a 10k block's cutting system, block-Jacobi took CG to the estimate's accuracy
+    in about a fifth fewer iterations, cubes of 5 or Jacobi alone alike.)"""
     j = wp.tid()
     if fixed[j] != 0:
-        inverse[j] = 1.0
+        inverse[j] = wp.identity(n=3, dtype=float)
         return
-    dj = d_sum[j]
-    k = volume[j] * wp.dot(dj, dj)
-    for s in range(rev_degree[j]):
-        e = rev_edge[rev_base[j] + s * stride]
-        k += volume[slot_owner[e]] * wp.dot(d[e], d[e])
-    inverse[j] = 1.0 / (mass_scale * mass[j] + dt2 * modulus * k)
+    g = d_sum[j]
+    total = float(0.0)
+    for slot in range(degree[j]):
+        total += c[base[j] + slot * stride]
+    k = volume[j] * compute_block_stiffness(g, deformation[j], stress[j], cofactor[j],
+                                            lam_stvk, mu, kv)
+    held = volume[j] * (total - 2.0 * wp.dot(g, c_sum[j]) + wp.dot(g, c_moment[j] * g))
+    xj = rest[j]
+    for slot in range(rev_degree[j]):
+        s = rev_base[j] + slot * stride
+        i = rev_owner[s]
+        g = rev_d[s]
+        k += volume[i] * compute_block_stiffness(g, deformation[i], stress[i], cofactor[i],
+                                                 lam_stvk, mu, kv)
+        held += volume[i] * (rev_c[s] * (1.0 - 2.0 * wp.dot(g, xj - rest[i]))
+                             + wp.dot(g, c_moment[i] * g))
+    a = (mass_scale * mass[j] + dt2 * ks * held) * wp.identity(n=3, dtype=float) + dt2 * k
+    inverse[j] = wp.inverse(a)
 
 
 @wp.kernel
@@ -1021,14 +1060,16 @@ def sum_lanes(z: wp.array(dtype=wp.vec3), lanes: int, padded: int,
 
 @wp.kernel
 def start_conjugate_gradients(rhs: wp.array(dtype=wp.vec3), a_dv: wp.array(dtype=wp.vec3),
-                              normal: wp.array(dtype=wp.vec3), inverse: wp.array(dtype=float),
+                              normal: wp.array(dtype=wp.vec3),
+                              inverse: wp.array(dtype=wp.mat33),
                               count: int, lanes: int, padded: int, r: wp.array(dtype=wp.vec3),
                               reaction: wp.array(dtype=wp.vec3), z: wp.array(dtype=wp.vec3),
                               p: wp.array(dtype=wp.vec3), scalars: wp.array(dtype=wp.float64)):
     """From the start ``dv`` (its A dv in ``a_dv``'s ``lanes``: ``compute_lane_sum``): the
     residual b - A dv, filtered (its part along a contact normal is the tool's reaction
-    [N s], kept apart), z = p = M^-1 r (the Jacobi preconditioner ``inverse``): Baraff and
-    Witkin's filtered PCG; r.z into scalars[CG_RZ]. Over whole blocks of ``REDUCE_BLOCK``
+    [N s], kept apart), z = p = S B^-1 r (B^-1 the block-Jacobi preconditioner ``inverse``,
+    S the filter: ``compute_implicit_block_inverse``): Baraff and Witkin's filtered PCG;
+    r.z into scalars[CG_RZ]. Over whole blocks of ``REDUCE_BLOCK``
     (``accumulate_in_block``)."""
     j = wp.tid()
     part = wp.float64(0.0)
@@ -1036,7 +1077,7 @@ def start_conjugate_gradients(rhs: wp.array(dtype=wp.vec3), a_dv: wp.array(dtype
         u = rhs[j] - compute_lane_sum(a_dv, j, lanes, padded)
         r[j] = compute_filtered(u, normal[j])
         reaction[j] = u - r[j]
-        z[j] = inverse[j] * r[j]
+        z[j] = compute_filtered(inverse[j] * r[j], normal[j])
         p[j] = z[j]
         part = wp.float64(wp.dot(r[j], z[j]))
     accumulate_in_block(part, scalars, CG_RZ)
@@ -1044,13 +1085,14 @@ def start_conjugate_gradients(rhs: wp.array(dtype=wp.vec3), a_dv: wp.array(dtype
 
 @wp.kernel
 def step_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.array(dtype=wp.int32),
-                             inverse: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3),
+                             inverse: wp.array(dtype=wp.mat33),
+                             normal: wp.array(dtype=wp.vec3),
                              p: wp.array(dtype=wp.vec3), ap: wp.array(dtype=wp.vec3),
                              count: int, lanes: int, padded: int, dot: int,
                              x: wp.array(dtype=wp.vec3), r: wp.array(dtype=wp.vec3),
                              reaction: wp.array(dtype=wp.vec3), z: wp.array(dtype=wp.vec3)):
     """x += a p, r -= a S A p (S the contact filter; the filtered part goes to the
-    reaction; A p in ``ap``'s ``lanes``), z = M^-1 r with a = (r.z) / (p.A p); nothing
+    reaction; A p in ``ap``'s ``lanes``), z = S B^-1 r with a = (r.z) / (p.A p); nothing
     once CG is done or where p.A p is not positive. With ``dot`` (Jacobi alone: z is final
     here), the new r.z into scalars[CG_RZ_NEW]. Over whole blocks of ``REDUCE_BLOCK``
     (``accumulate_in_block``)."""
@@ -1064,7 +1106,7 @@ def step_conjugate_gradients(scalars: wp.array(dtype=wp.float64), going: wp.arra
         x[j] = x[j] + a * p[j]
         r[j] = r[j] - kept
         reaction[j] = reaction[j] - (step - kept)
-        z[j] = inverse[j] * r[j]
+        z[j] = compute_filtered(inverse[j] * r[j], normal[j])
         part = wp.float64(wp.dot(r[j], z[j]))
     if dot != 0:
         accumulate_in_block(part, scalars, CG_RZ_NEW)
