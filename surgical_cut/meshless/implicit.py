@@ -20,14 +20,20 @@ or after ``CG_ITERATIONS``. Captured in a graph, the loop is a conditional node:
 still one graph with no copy. (Warp's ``warp.optim.linear.cg`` does the same on CUDA, but
 its tiled dot products take milliseconds each on the CPU.)
 
-The preconditioner is two-level and additive: Jacobi plus a coarse correction
+The preconditioner is two-level and additive: block-Jacobi (the inverses of A's exact
+3 x 3 diagonal blocks, ``compute_implicit_block_inverse``) plus a coarse correction
 P A_c^-1 P^T r, P the rigid translations of aggregates, cubes of ``COARSE_SIDES`` phyxel
 spacings (the fixed phyxels left out), and A_c = P^T A P, probed from A at the first step of
 each step length (a product with A per colour of aggregates and axis) and kept
 (``bench/cg_preconditioners.py``: an operator of the first frame does as well as a fresh one
 after 85 frames of cutting). Jacobi resolves the stiff, local modes and leaves
 the slow, global ones, which the coarse space takes: in the frames after the blade crosses
-a row of phyxels, Jacobi alone took 87 iterations at the p95 of the default scene, 49 now.
+a row of phyxels, Jacobi alone took 87 iterations at the p95 of the default scene, 49 with
+the coarse space, 43 since the Jacobi part is made of blocks. (It was an isotropic estimate
+of the diagonal, modulus sum |d|^2. Side by side on the CPU, the blocks took the 100k
+block's first 15 cutting frames, cubes of 5, from a median of 47 iterations to 40, and
+along the default scene's incision left each step nearer its system's solution: 1.4 um
+of position a median frame, 2.1 um before.)
 Bodies of fewer than ``COARSE_MIN`` or more than ``COARSE_MAX`` aggregates (about 50k
 phyxels on a CPU, 225k on a GPU) use Jacobi alone.
 """
