@@ -161,8 +161,9 @@ def main() -> None:
              "blocks. The systems are those along the solver's own path. A count is not an "
              "accuracy: r.z with a coarse "
              "part weighs the smooth residual that Jacobi's leaves out, so at the floor a "
-             "two-level solve is the more accurate (the settled default block: 0.5 um from a "
-             "tightly converged sag, Jacobi's 4.2 um). Iterations only: what an iteration "
+             "two-level solve is the more accurate (the settled default block, measured "
+             "before the Jacobi part was made of blocks: 0.5 um from a tightly converged sag, "
+             "Jacobi's 4.2 um). Iterations only: what an iteration "
              "costs is in `cutting_speed-cpu.md`.", "",
              "| preconditioner | median | p95 | max | median of the spike frames "
              f"({len(spikes)} with Jacobi >= 60) |", "|---|---:|---:|---:|---:|"]

@@ -1069,9 +1069,9 @@ def start_conjugate_gradients(rhs: wp.array(dtype=wp.vec3), a_dv: wp.array(dtype
                               p: wp.array(dtype=wp.vec3), scalars: wp.array(dtype=wp.float64)):
     """From the start ``dv`` (its A dv in ``a_dv``'s ``lanes``: ``compute_lane_sum``): the
     residual b - A dv, filtered (its part along a contact normal is the tool's reaction
-    [N s], kept apart), z = p = S B^-1 r (B^-1 the block-Jacobi preconditioner ``inverse``,
-    S the filter: ``compute_implicit_block_inverse``): Baraff and Witkin's filtered PCG;
-    r.z into scalars[CG_RZ]. Over whole blocks of ``REDUCE_BLOCK``
+    [N s], kept apart), z = p = S B^-1 r (B^-1 the block-Jacobi ``inverse`` of
+    ``compute_implicit_block_inverse``, S the contact filter): Baraff and Witkin's filtered
+    PCG; r.z into scalars[CG_RZ]. Over whole blocks of ``REDUCE_BLOCK``
     (``accumulate_in_block``)."""
     j = wp.tid()
     part = wp.float64(0.0)
