@@ -401,8 +401,7 @@ def test_the_matrix_product_in_lanes_is_the_one_thread_product(cloud, monkeypatc
     state = strained(model, rest + np.random.default_rng(7).normal(size=rest.shape) * 1e-4)
     outs = [model.state(), model.state()]
     for k, out in enumerate(outs):
-        solver = ImplicitSolver(model, [0, 0, 0], 0.0, tolerance=1e-6, floor=1e-6,
-                               lanes=[1, lanes][k])
+        solver = ImplicitSolver(model, [0, 0, 0], 0.0, tolerance=1e-6, lanes=[1, lanes][k])
         solver.step(state, out, Control("cpu"), 1.0 / 60.0)
     np.testing.assert_allclose(outs[1].v.numpy(), outs[0].v.numpy(), rtol=0,
                                atol=2e-4 * np.abs(outs[0].v.numpy()).max())
