@@ -54,6 +54,7 @@ from .kernels import (CG_PAP, CG_RZ, CG_RZ_NEW, REDUCE_BLOCK, advance_implicit_p
                       start_conjugate_gradients, step_conjugate_gradients, sum_lanes,
                       turn_conjugate_gradients)
 from .model import Model, State
+from .pieces import device_lanes
 from .solver import Control, Solver, launch_over_blocks
 
 __all__ = ["ImplicitSolver", "IMPLICIT_STEP", "CG_TOLERANCE", "CG_FLOOR", "CG_ITERATIONS",
@@ -194,9 +195,7 @@ class ImplicitSolver(Solver):
         d = model.device
         n = max(model.count, 1)
         cuda = wp.get_device(d).is_cuda
-        self.lanes = PRODUCT_LANES["cuda" if cuda else "cpu"] if lanes is None else int(lanes)
-        if self.lanes < 1:
-            raise ValueError(f"lanes must be at least 1, got {lanes!r}")
+        self.lanes = device_lanes(PRODUCT_LANES, d, lanes)
         self._padded = -(-n // REDUCE_BLOCK) * REDUCE_BLOCK
         self._deformation = wp.zeros(n, dtype=wp.mat33, device=d)
         self._stress = wp.zeros(n, dtype=wp.mat33, device=d)

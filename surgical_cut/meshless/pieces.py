@@ -53,6 +53,16 @@ class PieceStats:
 LABEL_LANES = {"cpu": 1, "cuda": 4}
 
 
+def device_lanes(table: dict[str, int], device, lanes: int | None) -> int:
+    """Threads a phyxel for a kernel in lanes: ``lanes``, or when None ``table``'s value for
+    the kind of ``device`` ("cpu" or "cuda"). Raises ValueError below 1."""
+    chosen = table["cuda" if wp.get_device(device).is_cuda else "cpu"] if lanes is None \
+        else int(lanes)
+    if chosen < 1:
+        raise ValueError(f"lanes must be at least 1, got {lanes!r}")
+    return chosen
+
+
 @wp.kernel
 def spread_piece_labels(base: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32),
                         stride: int, neighbours: wp.array(dtype=wp.int32),
@@ -167,10 +177,7 @@ class Pieces:
     def __init__(self, model: Model, lanes: int | None = None):
         self.model = model
         d = model.device
-        self.lanes = LABEL_LANES["cuda" if wp.get_device(d).is_cuda else "cpu"] \
-            if lanes is None else int(lanes)
-        if self.lanes < 1:
-            raise ValueError(f"lanes must be at least 1, got {lanes!r}")
+        self.lanes = device_lanes(LABEL_LANES, d, lanes)
         n = max(model.count, 1)
         self.labels = wp.zeros(n, dtype=wp.int32, device=d)
         self.piece = wp.full(n, -1, dtype=wp.int32, device=d)
