@@ -56,6 +56,7 @@ setup(
             "surgical_cut_demo = surgical_cut.ros.main_job:main",
             "surgical_cut_record = surgical_cut.ros.recorder:main",
             "surgical_cut_replay = surgical_cut.ros.replay:main",
+            "surgical_cut_warm = surgical_cut.warm:main",
         ],
     },
 )

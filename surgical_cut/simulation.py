@@ -42,6 +42,7 @@ from .occlusion import OcclusionDisks, OcclusionStats, cut_mesh
 from .scene import MeshShape, Scene
 from .shapes import shape_surface
 from .splitting_cubes.body import CutStats, SplittingCubes
+from .warm import warm_kernels
 
 __all__ = ["Simulation", "FrameStats", "ToolPose", "CutStats", "OcclusionStats", "PieceStats",
            "resolve_device"]
@@ -134,6 +135,10 @@ class FrameStats:
 class Simulation:
     """Cutting simulation of one scene on one Warp device.
 
+    Every kernel a frame can launch is compiled (or loaded from Warp's kernel cache) before
+    anything is built (:func:`surgical_cut.warm.warm_kernels`): no frame ever compiles.
+    ``kernels_s`` is how long that took [s].
+
     Args:
         scene: a validated scene (:func:`surgical_cut.load_scene`).
         device: ``"cpu"``, ``"cuda:N"`` or ``"auto"`` (CUDA when present, else CPU).
@@ -142,6 +147,7 @@ class Simulation:
     def __init__(self, scene: Scene, device: str = "auto"):
         self.scene = scene
         self.device = resolve_device(device)
+        self.kernels_s = warm_kernels(self.device)
         cell = scene.resolution.grid_cell
         edge = None if isinstance(scene.shape, MeshShape) else cell / PRIMITIVE_REFINEMENT
         self.body = SplittingCubes(*shape_surface(scene, edge_length=edge), cell,
@@ -461,6 +467,11 @@ class Simulation:
         self._reported: np.ndarray | None = None
         self._wrench = (np.zeros(3), np.zeros(3))
         self._still_frames = 0  # frames in a row at rest, no contact
+
+    @property
+    def queued_poses(self) -> int:
+        """Tool poses pushed and not yet taken by a :meth:`step`."""
+        return len(self._queue)
 
     @property
     def phyxel_count(self) -> int:

@@ -38,6 +38,7 @@ class StampFrames(Generic[Pose]):
         self._open: list[Pose] = []
         self._closed: list[list[Pose]] = []
         self._last: int | None = None
+        self._count = 0  # poses held, open and completed frames
 
     def push(self, stamp_ns: int, pose: Pose) -> None:
         """Adds a pose; frames it completes become available from :meth:`next_frame`."""
@@ -54,11 +55,16 @@ class StampFrames(Generic[Pose]):
             self._open = []
             self._frame += 1
         self._open.append(pose)
+        self._count += 1
 
     def next_frame(self) -> list[Pose] | None:
         """The oldest completed frame, the list of its poses (possibly empty); None when no
         frame is complete."""
-        return self._closed.pop(0) if self._closed else None
+        if not self._closed:
+            return None
+        frame = self._closed.pop(0)
+        self._count -= len(frame)
+        return frame
 
     def close(self) -> None:
         """Ends the stream (it went stale): the open frame is completed as it is, and the
@@ -72,6 +78,11 @@ class StampFrames(Generic[Pose]):
         return len(self._closed)
 
     @property
+    def poses(self) -> int:
+        """Poses held, in the open frame and the completed ones not yet taken."""
+        return self._count
+
+    @property
     def open(self) -> bool:
         """Whether a frame is waiting for more poses."""
         return self._origin is not None
@@ -79,3 +90,4 @@ class StampFrames(Generic[Pose]):
     def restart(self) -> None:
         """Drops everything (a reset): the next pose starts a new grid."""
         self._open, self._closed, self._origin, self._last = [], [], None, None
+        self._count = 0

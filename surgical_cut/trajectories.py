@@ -5,9 +5,9 @@ orientation holds the blade vertical, tip down. Every trajectory starts and ends
 tissue so that a cut has an entry and an exit.
 
 - ``incision``: a straight cut across the top (along y, through the centre), ``depth`` deep.
-- ``circle``: plunge beside a circle, cut in to it, a turn (and 5 % more, across the cut
-  in) of a vertical blade around it, lift: cuts a cylinder out of the block (the paper's
-  Fig. 9) when the blade is longer than the block is thick.
+- ``circle``: plunge beside the tissue's +x end, cut in along x to a circle, a turn (and
+  5 % more, across the cut in) of a vertical blade around it, lift: cuts a cylinder out of
+  the block (the paper's Fig. 9) when the blade is longer than the block is thick.
 - ``random``: a seeded smooth random path over the top, dipping up to ``depth``.
 """
 
@@ -89,12 +89,15 @@ def make_trajectory(name: str, bounds: np.ndarray, *, speed: float = 0.02,
         return Trajectory(name, duration, pose)
 
     if name == "circle":
-        # plunge beside the circle (the plunge pushes the tissue), cut in to the circle and
-        # a little past it, go round once and 5 % more, across the cut in: a closed cut
+        # plunge beside the tissue's +x end (into nothing: a plunge into the top would push
+        # it down, and the cut would start in a body that springs back while the blade goes
+        # round, its rest-space image drifting with how fast the frames come), cut in along
+        # x to the circle and a little past it, go round once and 5 % more, across the cut
+        # in: a closed cut
         radius = 0.3 * min(hi[0] - lo[0], hi[1] - lo[1])
         z_out = top + _MARGIN
         z_cut = lo[2] - 3 * _MARGIN if blade_length is None else z_out - blade_length
-        r_plunge = radius + 2 * _MARGIN
+        r_plunge = hi[0] - c[0] + _MARGIN
         phase = np.linspace(0.0, 2 * np.pi * (1 + _CIRCLE_OVERLAP), 257)
         arc = np.stack([radius * np.cos(phase), radius * np.sin(phase),
                         np.full(len(phase), z_cut)], 1)

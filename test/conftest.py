@@ -88,6 +88,25 @@ def spin_until():
     return _spin_until
 
 
+class FakeClock:
+    """A monotonic clock [s] that moves only when the test says (``advance``): the node's
+    ``stopwatch`` hook, for what depends on time."""
+
+    def __init__(self, start: float = 1000.0):
+        self.now = start
+
+    def __call__(self) -> float:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += seconds
+
+
+@pytest.fixture
+def fake_clock():
+    return FakeClock()
+
+
 @pytest.fixture
 def coarse_scene(tmp_path):
     """The default scene with 10 mm phyxels (a few dozen): for tests of the node's
@@ -105,16 +124,18 @@ def coarse_scene(tmp_path):
 
 @pytest.fixture
 def make_node(rclpy_context):
-    """Builds SurgicalCutNode in this process with parameter overrides; destroys them all."""
+    """Builds SurgicalCutNode in this process with parameter overrides (and its
+    ``stopwatch`` test hook); destroys them all."""
     from rclpy.parameter import Parameter
 
     from surgical_cut.ros.node import SurgicalCutNode
 
     made = []
 
-    def make(**params):
-        made.append(SurgicalCutNode(context=rclpy_context, parameter_overrides=[
-            Parameter(name, value=value) for name, value in params.items()]))
+    def make(stopwatch=time.perf_counter, **params):
+        made.append(SurgicalCutNode(stopwatch=stopwatch, context=rclpy_context,
+                                    parameter_overrides=[Parameter(name, value=value)
+                                                         for name, value in params.items()]))
         return made[-1]
 
     yield make

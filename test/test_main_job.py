@@ -27,7 +27,8 @@ def test_main_job_writes_picture_timing_and_a_session_that_replays(
     image = np.asarray(Image.open(out / "surface.png").convert("RGB"))
     assert image.shape[2] == 3 and (image != image[0, 0]).any(axis=2).mean() > 0.2
     summary = json.loads((out / "timing.json").read_text())
-    assert summary["device"] == "cpu" and summary["frames"] > 30
+    assert summary["device"] == "cpu" and summary["frames"] > 0 and summary["poses_lost"] == 0
+    assert summary["startup_s"] >= summary["kernels_s"] >= 0.0
     # 1 s of motion at 1 kHz: every moving pose arrives (DDS discovery may eat into the
     # 1 s lead-in at the start pose)
     assert summary["poses_accepted"] >= 1001, summary

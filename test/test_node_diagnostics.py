@@ -1,7 +1,6 @@
 """The node's diagnostics, in process: counts, stage timings, WARN on missed budgets."""
 
 import itertools
-import time
 
 import numpy as np
 import pytest
@@ -11,10 +10,11 @@ from rclpy.serialization import serialize_message
 
 
 @pytest.fixture
-def node(make_node, coarse_scene):
-    """The node on the coarse scene at 10 frames/s: these tests count, they do not time, and
-    a frame must stay inside its budget on a busy 2-core machine."""
-    return make_node(device="cpu", scene=str(coarse_scene), frame_rate=10.0)
+def node(make_node, coarse_scene, fake_clock):
+    """The node on the coarse scene at 10 frames/s, timed by a clock that only the test moves:
+    its frames take no time unless a test says so."""
+    return make_node(device="cpu", scene=str(coarse_scene), frame_rate=10.0,
+                     stopwatch=fake_clock)
 
 
 _stamps = itertools.count(1)
@@ -54,6 +54,8 @@ def test_status_counts_poses_and_reports_stages(node):
     assert values["integrator"] == "implicit"  # the default scene's solver
     assert {"frame_ms_median", "poses_ms_p95", "encode_ms_max", "publish_ms_median"} <= set(values)
     assert values["cut_edges"] == "0" and values["nonmanifold_centres"] == "0"
+    assert float(values["startup_s"]) >= float(values["kernels_s"]) >= 0.0
+    assert values["poses_queued"] == "0"
 
 
 def test_status_counts_what_the_blade_cut(node):
@@ -66,11 +68,11 @@ def test_status_counts_what_the_blade_cut(node):
     assert int(values["cut_edges"]) > 0
 
 
-def test_frames_over_budget_raise_a_warning(node, monkeypatch):
+def test_frames_over_budget_raise_a_warning(node, monkeypatch, fake_clock):
     step = node.sim.step
 
     def slow_step(dt):
-        time.sleep(1.5 / node.frame_rate)
+        fake_clock.advance(1.5 / node.frame_rate)
         return step(dt)
 
     monkeypatch.setattr(node.sim, "step", slow_step)

@@ -2,7 +2,6 @@
 lost poses, the stamps frame clock and the wrench that answers each pose."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -91,13 +90,13 @@ def test_gaps_in_sequence_numbers_count_lost_poses(make_node, base):
     assert _values(node)["poses_lost"] == "4"
 
 
-def test_a_stream_that_stops_holds_the_tool_and_turns_stale(make_node, base):
-    node = make_node(**base, stale_timeout=0.05)
+def test_a_stream_that_stops_holds_the_tool_and_turns_stale(make_node, base, fake_clock):
+    node = make_node(**base, stale_timeout=0.05, stopwatch=fake_clock)
     assert _values(node)["stream"] == "waiting"
     _send(node, _pose(1 * MS, xyz=(0.0, 0.0, 0.1)))
     node._on_frame()
     assert _values(node)["stream"] == "live"
-    time.sleep(0.1)
+    fake_clock.advance(0.1)
     node._on_frame()
     node._on_frame()
     status = node.diagnostic_status()
@@ -126,10 +125,10 @@ def test_each_accepted_pose_is_answered_by_a_wrench_with_its_stamp(make_node, ba
                      pose_frame_transform=[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
     checker = __import__("rclpy").create_node("checker", context=rclpy_context)
     got = []
-    checker.create_subscription(WrenchStamped, "tool/servo_cf", got.append, WRENCH_QOS)
+    sub = checker.create_subscription(WrenchStamped, "tool/servo_cf", got.append, WRENCH_QOS)
     try:
-        assert spin_until(checker, lambda: node.wrench_pub.get_subscription_count() > 0, 10.0)
-        time.sleep(0.3)  # the checker's side of discovery
+        assert spin_until(checker, lambda: node.wrench_pub.get_subscription_count() > 0 and
+                          sub.get_publisher_count() > 0, 10.0)  # matched on both sides
         for k in range(1, 4):
             _send(node, _pose(k * MS, frame="psm1_base"))
         _send(node, _pose(4 * MS, xyz=(math.nan, 0, 0), frame="psm1_base"))  # no answer

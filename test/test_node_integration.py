@@ -16,6 +16,7 @@ from visualization_msgs.msg import Marker
 from surgical_cut import default_scene_path, load_scene
 from surgical_cut.ros.node import CUT_RGBA
 from surgical_cut.ros.qos import DIAGNOSTICS_QOS, SURFACE_QOS
+from surgical_cut.trajectories import make_trajectory
 
 STARTUP_S = 90.0
 
@@ -112,7 +113,13 @@ def test_fake_tool_drives_node_and_a_client_receives_the_surface(
                   for d in got["diagnostics"] for s in d.status]
         assert all(v["device"] == "cpu" for v in values)
         assert values[-1]["triangles"] == str(len(t))
-        assert max(float(v["pose_rate_hz"]) for v in values) > 300, values
+        tool_shape = load_scene(default_scene_path()).tool  # the fake tool's scene
+        blade = np.linalg.norm(np.subtract(tool_shape.blade_end, tool_shape.blade_start))
+        circle = make_trajectory("circle", bounds, speed=0.1, blade_length=blade)
+        moving = int(circle.duration * 1000) + 1  # after a 1 s lead-in at the start pose
+        # every moving pose is taken (DDS discovery may eat into the lead-in), none lost
+        assert moving <= int(values[-1]["poses_accepted"]) <= 1000 + moving, values[-1]
+        assert values[-1]["poses_lost"] == "0" and values[-1]["poses_queued"] == "0"
         assert {"frame_ms_median", "frame_ms_p95", "frame_ms_max", "frame_rate_hz",
                 "phyxels"} <= set(values[-1])
 

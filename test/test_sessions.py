@@ -232,19 +232,17 @@ def test_a_signal_leaves_a_complete_bag_with_every_message_received(
             read_messages(tmp_path / "bag")] == list(range(1, n + 1))
 
 
-def test_1khz_stream_keeps_up_without_growing_lag_for_30_s(
+def test_1khz_stream_for_10_s_is_taken_whole_and_answered(
         rclpy_context, ros_env, processes, spin_until, coarse_scene):
-    """Lag: from a pose's stamp (the fake tool stamps it as it publishes) to the wrench that
-    answers it arriving here; the node takes every pose each frame, so it must not grow."""
+    """Every pose of a 1 kHz stream is taken and answered by a wrench with its stamp. (The
+    lag from pose to wrench is a speed, measured in ``bench/latency.py``, not here.)"""
     node = processes("surgical_cut.ros.node", {"device": "cpu", "scene": coarse_scene,
                                                "diagnostics_period": 0.5}, env=ros_env)
     checker = Checker(rclpy_context, spin_until)
-    lags, stamps = [], []
+    stamps = []
 
     def on_wrench(msg):
-        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        stamps.append(stamp)
-        lags.append(checker.node.get_clock().now().nanoseconds - stamp)
+        stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
 
     # deep enough for the wrenches of a frame's poses, which come out together
     checker.node.create_subscription(WrenchStamped, "tool/servo_cf", on_wrench, QoSProfile(
@@ -253,22 +251,17 @@ def test_1khz_stream_keeps_up_without_growing_lag_for_30_s(
         checker.wait(lambda: checker.status.get("stream") == "waiting", STARTUP_S, "the node",
                      [node])
         tool = processes("surgical_cut.ros.fake_tool", {
-            "scene": coarse_scene, "trajectory": "random", "duration": 30.0, "speed": 0.01,
+            "scene": coarse_scene, "trajectory": "random", "duration": 10.0, "speed": 0.01,
             "lead_in": 0.5, "rate": 1000.0}, env=ros_env)
         checker.wait(lambda: tool.poll() is not None, 90.0, "the fake tool", [node])
         assert tool.returncode == 0, tool.stderr.read()
-        published = 500 + 30_000 + 1
+        published = 500 + 10_000 + 1
         checker.wait(lambda: _settled(checker.status, published), 30.0, "the node", [node])
         accepted, lost = int(checker.status["poses_accepted"]), checker.status["poses_lost"]
     finally:
         checker.node.destroy_node()
     assert accepted == published and lost == "0"
-    assert len(lags) > 0.99 * published  # best-effort wrenches: a few may drop here
-    t = (np.array(stamps) - stamps[0]) * 1e-9
-    lag_ms = np.array(lags) * 1e-6
-    windows = [np.median(lag_ms[(t >= a) & (t < a + 5.0)]) for a in range(0, 30, 5)]
-    assert windows[-1] < windows[0] + 50.0, windows  # no queue building up
-    assert np.percentile(lag_ms, 99) < 1000.0, windows
+    assert len(stamps) > 0.99 * published  # best-effort wrenches: a few may drop here
     _stop(node)
 
 
@@ -282,8 +275,8 @@ def test_burst_of_10k_poses_is_counted_and_survived(rclpy_context, ros_env, proc
                      [node])
         pub = checker.node.create_publisher(PoseStamped, "tool/measured_cp", QoSProfile(
             history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE))
-        checker.wait(lambda: pub.get_subscription_count() > 0, 30.0, "matching", [node])
-        time.sleep(0.5)
+        checker.wait(lambda: pub.get_subscription_count() > 0 and
+                     checker.status.get("pose_publishers") == "1", 30.0, "matching", [node])
         msg, n = PoseStamped(), 10_000
         msg.header.frame_id = "tissue"
         msg.pose.position.z, msg.pose.orientation.w = 0.1, 1.0

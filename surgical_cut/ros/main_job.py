@@ -50,8 +50,12 @@ def _table(summary: dict) -> str:
     lines = [f"scene   {summary['scene']}", f"device  {summary['device']}",
              f"frames  {summary['frames']} in {summary['duration_s']:.2f} s "
              f"({summary['frame_rate_hz']:.1f} of {summary['frame_rate_target_hz']:g} frames/s)",
-             f"poses   {summary['poses_accepted']} accepted, rejected: "
-             f"{summary['poses_rejected'] or 'none'}",
+             f"poses   {summary['poses_accepted']} accepted, {summary['poses_lost']} lost, "
+             f"rejected: {summary['poses_rejected'] or 'none'}",
+             f"start   ready in {summary['startup_s']:.1f} s (kernels "
+             f"{summary['kernels_s']:.1f} s); first cutting frame "
+             + ("none" if summary["first_cutting_frame_ms"] is None else
+                f"{summary['first_cutting_frame_ms']:.1f} ms"),
              f"surface {summary['triangles']} triangles, {summary['phyxels']} phyxels", "",
              f"{'stage':<10}{'frames':>8}{'median ms':>12}{'p95 ms':>10}{'max ms':>10}"]
     for stage, s in summary["stages"].items():

@@ -5,7 +5,8 @@ bytes, decoded without building message objects); the pose callback only validat
 queues. Frames run on the wall clock (a timer at ``frame_rate``) or on the poses' own
 stamps (``frame_clock: stamps``: the same poses give the same frames, so a replay is exact),
 and publish the surface (when it changed) as CDR bytes encoded straight from arrays, on
-the output thread (``surface_output``) while the next frame simulates.
+the output thread (``surface_output``) while the next frame simulates. Every kernel is
+compiled (or loaded from the kernel cache) before the node reports ready: no frame compiles.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import time
 from array import array
 from collections import defaultdict
 from pathlib import Path
+from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
@@ -54,6 +56,10 @@ STAMPS_POLL_S = 0.005
 STAMPS_END_FACTOR = 4.0
 #: Longest run of stamps frames in one timer callback [s].
 STAMPS_BATCH_S = 0.5
+#: Most poses waiting for frames (a minute of a 1 kHz stream); beyond, a pose is rejected
+#: and counted as ``queue_full`` (frames that fall that far behind never catch up).
+MAX_QUEUED_POSES = 60_000
+REJECT_QUEUE_FULL = "queue_full"
 IDENTITY = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
 
 
@@ -112,10 +118,17 @@ def _check_device(value) -> str | None:
 
 
 class SurgicalCutNode(Node):
-    """The simulation node. Raises SceneError or ParameterValueError for unusable settings."""
+    """The simulation node. Raises SceneError or ParameterValueError for unusable settings.
 
-    def __init__(self, **kwargs):
+    ``stopwatch``: the monotonic clock [s] the node times its frames, its diagnostics'
+    windows and the stream's silence with (``time.perf_counter``); a test hook, so that tests
+    of what depends on time (the budget warning, a stale stream) run on a clock they drive.
+    Other keyword arguments go to ``rclpy.node.Node``.
+    """
+
+    def __init__(self, stopwatch: Callable[[], float] = time.perf_counter, **kwargs):
         super().__init__("surgical_cut", **kwargs)
+        self._stopwatch = stopwatch
         string = ParameterType.PARAMETER_STRING
         # name, default, read-only, description, check; numbers take ints or floats
         params = [
@@ -180,6 +193,7 @@ class SurgicalCutNode(Node):
 
         self.frame_id = p["frame_id"]
         self.scene = load_scene(p["scene"])
+        started = self._stopwatch()
         try:
             self.sim = Simulation(self.scene, device=p["device"])
         except ValueError as exc:
@@ -220,16 +234,21 @@ class SurgicalCutNode(Node):
         self._last_pose_wall = None  # monotonic time the newest accepted pose came
         self.stale = False
         self.stale_events = self.bursts = self.wrenches = 0
+        self.queue_full = 0  # poses rejected because MAX_QUEUED_POSES were waiting
+        self.first_cut_frame_s: float | None = None  # the first frame that cut [s]
 
         self._window: dict[str, list[float]] = defaultdict(list)  # since the last diagnostics
-        self._window_start = time.monotonic()
+        self._window_start = self._stopwatch()
         self._window_frames = self._window_missed = self._window_poses = 0
         self._run: dict[str, array] = defaultdict(lambda: array("d"))  # whole run, for the summary
-        self._run_start = time.monotonic()
+        self._run_start = self._stopwatch()
         self.frames = 0
         self._cut_totals = {"cut_edges": 0, "cut_edges_already_cut": 0}
+        #: seconds from the node's start to ready, and of those the kernels' compile or load
+        self.startup_s = self._stopwatch() - started
         self.get_logger().info(
-            f"scene {self.scene.source} on {self.sim.device}: {len(self.sim.surface()[1])} "
+            f"ready in {self.startup_s:.1f} s (kernels {self.sim.kernels_s:.1f} s): scene "
+            f"{self.scene.source} on {self.sim.device}, {len(self.sim.surface()[1])} "
             f"surface triangles, {self.frame_rate:g} frames/s; poses on "
             f"{self.resolve_topic_name(p['pose_topic'])}")
         self.output = SurfaceOutput(
@@ -301,8 +320,12 @@ class SurgicalCutNode(Node):
         if self.pose_frame is not None:
             position, quat = self.pose_frame.apply(sample.position, sample.quat_xyzw)
             sample = sample._replace(position=position, quat_xyzw=quat)
+        waiting = self.sim.queued_poses if self.frame_clock == "wall" else self._frames.poses
+        if waiting >= MAX_QUEUED_POSES:
+            self.queue_full += 1
+            return
         self._last_pose_ns = sample.stamp_ns
-        self._last_pose_wall = time.monotonic()
+        self._last_pose_wall = self._stopwatch()
         if self.stale:
             self.stale = False
             self.get_logger().info("tool stream is live again")
@@ -358,7 +381,7 @@ class SurgicalCutNode(Node):
         ``stale_timeout``, starts a new grid in both)."""
         if self._last_pose_wall is None:
             return
-        silent = time.monotonic() - self._last_pose_wall
+        silent = self._stopwatch() - self._last_pose_wall
         if self._frames.open and silent > STAMPS_END_FACTOR * self.stale_timeout:
             self._frames.close()
         if self.stale or silent <= self.stale_timeout:
@@ -369,7 +392,7 @@ class SurgicalCutNode(Node):
                                   "the tool is held still")
 
     def _on_frame(self) -> None:
-        start = time.perf_counter()
+        start = self._stopwatch()
         self._drain_poses()
         self._check_stale()
         if self.frame_clock == "wall":
@@ -384,7 +407,7 @@ class SurgicalCutNode(Node):
                 self.sim.push_tool_pose(pose.stamp_s, pose.position, pose.quat_xyzw)
             self._run_frame(start, poses)
             self._drain_poses()
-            start = time.perf_counter()
+            start = self._stopwatch()
             if start - begin > STAMPS_BATCH_S:
                 return
 
@@ -403,10 +426,12 @@ class SurgicalCutNode(Node):
             self._cut_totals["cut_edges_already_cut"] += stats.cut.already_cut
         if stats.surface_changed:
             self._publish_surface()
-        timings["frame"] = time.perf_counter() - start
+        timings["frame"] = self._stopwatch() - start
         self.frames += 1
         self._window_frames += 1
         self._window_missed += timings["frame"] > 1.0 / self.frame_rate
+        if "cut" in timings and self.first_cut_frame_s is None:
+            self.first_cut_frame_s = timings["frame"]
         self._record(timings)
 
     def _record(self, timings: dict) -> None:
@@ -436,7 +461,7 @@ class SurgicalCutNode(Node):
         when a frame missed its budget, a surface was replaced before it went out or the
         stream is stale."""
         self._record_output()
-        elapsed = max(time.monotonic() - self._window_start, 1e-9)
+        elapsed = max(self._stopwatch() - self._window_start, 1e-9)
         budget_ms = 1e3 / self.frame_rate
         values = [
             ("device", self.sim.device),
@@ -448,14 +473,18 @@ class SurgicalCutNode(Node):
             ("triangles", str(len(self.sim.surface()[1]))),
             ("nonmanifold_centres", str(self.sim.body.rest_surface.nonmanifold_centres)),
             ("poses_accepted", str(self.poses.accepted)),
+            ("pose_publishers", str(self._pose_sub.get_publisher_count())),
             ("pose_type", self.pose_type),
             ("frame_clock", self.frame_clock),
             ("stream", self.stream_state),
             ("frames_queued", str(len(self._frames) + self._frames.open)),
+            ("poses_queued", str(self.sim.queued_poses + self._frames.poses)),
             ("surfaces_queued", str(self.output.queued)),
             ("surfaces_skipped", str(self.output.skipped)),
             ("stale_events", str(self.stale_events)),
             ("poses_lost", str(self.lost.lost)),
+            ("startup_s", f"{self.startup_s:.2f}"),
+            ("kernels_s", f"{self.sim.kernels_s:.2f}"),
             ("bursts", str(self.bursts)),
             ("wrenches_published", str(self.wrenches)),
             ("bonds_severed", str(self.sim.occlusion.severed)),
@@ -468,7 +497,7 @@ class SurgicalCutNode(Node):
         ]
         values += [(k, str(v)) for k, v in self._cut_totals.items()]
         values += [(f"poses_rejected_{reason}", str(n)) for reason, n in
-                   sorted(self.poses.rejected.items())]
+                   sorted(self.rejected.items())]
         for stage, s in self._summarize(self._window).items():
             values += [(f"{stage}_ms_{k[:-3]}", f"{s[k]:.3f}")
                        for k in ("median_ms", "p95_ms", "max_ms")]
@@ -486,6 +515,14 @@ class SurgicalCutNode(Node):
                                 self.sim.device, tuple(values))
 
     @property
+    def rejected(self) -> dict[str, int]:
+        """Poses rejected, by reason: the validator's and ``queue_full``."""
+        counts = dict(self.poses.rejected)
+        if self.queue_full:
+            counts[REJECT_QUEUE_FULL] = self.queue_full
+        return counts
+
+    @property
     def stream_state(self) -> str:
         """``waiting`` (no pose yet), ``live`` or ``stale`` (silent for ``stale_timeout``)."""
         return "waiting" if self._last_pose_wall is None else "stale" if self.stale else "live"
@@ -494,7 +531,7 @@ class SurgicalCutNode(Node):
         self._publish(self.diag_pub, encode_diagnostics(
             [self.diagnostic_status()], stamp_ns=self.get_clock().now().nanoseconds))
         self._window.clear()
-        self._window_start = time.monotonic()
+        self._window_start = self._stopwatch()
         self._window_frames = self._window_missed = self._window_poses = 0
         self._window_skipped = self.output.skipped
 
@@ -504,7 +541,7 @@ class SurgicalCutNode(Node):
 
     def timing_summary(self) -> dict:
         """The whole run: per-stage median/p95/max [ms], frame and pose counts, device."""
-        duration = time.monotonic() - self._run_start
+        duration = self._stopwatch() - self._run_start
         return {
             "scene": self.scene.source,
             "device": self.sim.device,
@@ -513,8 +550,12 @@ class SurgicalCutNode(Node):
             "duration_s": duration,
             "frame_rate_hz": self.frames / duration if duration > 0 else 0.0,
             "poses_accepted": self.poses.accepted,
-            "poses_rejected": dict(self.poses.rejected),
+            "poses_rejected": self.rejected,
             "poses_lost": self.lost.lost,
+            "startup_s": self.startup_s,
+            "kernels_s": self.sim.kernels_s,
+            "first_cutting_frame_ms": None if self.first_cut_frame_s is None else
+            1e3 * self.first_cut_frame_s,
             "triangles": int(len(self.sim.surface()[1])),
             "phyxels": self.sim.phyxel_count,
             "stages": self._summarize(self._run),
