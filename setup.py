@@ -41,7 +41,7 @@ setup(
             "scikit-fem",
             "embreex",
         ],
-        "bench": ["newton", "scikit-fem", "embreex", "matplotlib"],
+        "bench": ["newton", "scikit-fem", "embreex", "matplotlib", "tqdm"],
     },
     zip_safe=True,
     maintainer="surgical_cut maintainers",

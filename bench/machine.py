@@ -1,9 +1,15 @@
-"""What machine a benchmark ran on, for the tables it writes."""
+"""What machine a bench ran on, where its results go (``docs/results/``), and its progress
+while it runs."""
 
 from __future__ import annotations
 
 import os
 import platform
+import sys
+from pathlib import Path
+
+#: The generated results: every bench's table, the suite's JSON and the charts.
+RESULTS = Path(__file__).resolve().parent.parent / "docs" / "results"
 
 
 def describe() -> str:
@@ -28,14 +34,13 @@ def describe() -> str:
     return text
 
 
-def write_doc(name: str, lines: list[str]) -> None:
-    """Writes ``docs/<name>`` from a bench's lines and says so."""
-    from pathlib import Path
-
-    docs = Path(__file__).resolve().parent.parent / "docs"
-    docs.mkdir(exist_ok=True)
-    (docs / name).write_text("\n".join(lines) + "\n")
-    print(f"wrote {docs / name}")
+def write_doc(name: str, lines: list[str]) -> Path:
+    """Writes ``docs/results/<name>`` from a bench's lines, says so and returns its path."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / name
+    path.write_text("\n".join(lines) + "\n")
+    print(f"wrote {path}")
+    return path
 
 
 def device_bench(parser) -> tuple:
@@ -48,3 +53,45 @@ def device_bench(parser) -> tuple:
     wp.config.log_level = wp.LOG_WARNING
     wp.init()
     return args, "cuda" if args.device.startswith("cuda") else "cpu"
+
+
+class Progress:
+    """A progress bar on stderr over a bench's runs (tqdm): ``step(what)`` before each run
+    names it and counts the one before as done; ``say`` prints a line above the bar.
+    Without tqdm (a GPU machine that cannot install it), each run's name is printed."""
+
+    def __init__(self, total: int, unit: str = "run"):
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            tqdm = None
+        self._bar = None if tqdm is None else tqdm(total=total, unit=unit, file=sys.stderr,
+                                                   dynamic_ncols=True)
+        self._total, self._done, self._started = total, 0, False
+
+    def step(self, what: str) -> None:
+        if self._started:
+            self._advance()
+        self._started = True
+        if self._bar is None:
+            print(f"[{self._done + 1}/{self._total}] {what}", file=sys.stderr, flush=True)
+        else:
+            self._bar.set_description_str(what[:50])
+
+    def say(self, text: str) -> None:
+        if self._bar is None:
+            print(text, flush=True)
+        else:
+            self._bar.write(text)
+
+    def close(self) -> None:
+        if self._started:
+            self._advance()
+        if self._bar is not None:
+            self._bar.set_description_str("done")
+            self._bar.close()
+
+    def _advance(self) -> None:
+        self._done += 1
+        if self._bar is not None:
+            self._bar.update()

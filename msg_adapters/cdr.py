@@ -1,9 +1,9 @@
 """Little-endian CDR (XCDR1, the ROS 2 default encapsulation) written straight from numpy.
 
-Building big ROS messages as Python objects is slow (a 30k-point Marker costs ~190 ms in
-rclpy); writing the same bytes from arrays takes about a millisecond, and
-``Publisher.publish(bytes)`` sends them as they are. Alignment is relative to the end of the
-4-byte encapsulation header, as in Fast CDR.
+Building big ROS messages as Python objects is slow (rclpy builds and serialises an object
+per point of a Marker); writing the same bytes from arrays is two orders of magnitude
+faster, and ``Publisher.publish(bytes)`` sends them as they are. Alignment is relative to
+the end of the 4-byte encapsulation header, as in Fast CDR.
 
 Fast CDR leaves alignment padding uninitialised (whatever was in its buffer), so two
 serializations of one message agree on every byte except the padding. This writer zeroes it;

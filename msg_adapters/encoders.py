@@ -55,7 +55,7 @@ def encode_marker_triangles(vertices: np.ndarray, triangles: np.ndarray, *, stam
     w.f32s(*color_rgba)
     w.pack("iI", 0, 0, align=4)  # lifetime 0: forever
     w.u8(0)  # frame_locked
-    # np.take, not fancy indexing: 5x faster for 1M corners (2.8 against 13.8 ms)
+    # np.take, not fancy indexing: several times faster for a million corners
     corners = np.take(np.asarray(vertices, dtype="<f8").reshape(-1, 3), tris.ravel(), axis=0)
     w.sequence(corners, "<f8")
     if vertex_colors is None:

@@ -34,7 +34,8 @@ __all__ = [
 
 
 class SceneError(ValueError):
-    """A scene file or dict that cannot be used; the message names key, value and what is allowed."""
+    """A scene file or dict that cannot be used; the message names key, value and what is
+    allowed."""
 
     def __init__(self, key: str, value: Any, allowed: str):
         self.key, self.value, self.allowed = key, value, allowed

@@ -25,43 +25,29 @@ by the phyxels it sees past the cuts.
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-import warp as wp
 
-from .cutting.sweep import blade_stations, quat_to_matrix, strip_triangles
-from .meshless import (Control, ImplicitSolver, Model, NodeCoupling, Solver, Substepper,
-                       SubstepStats, sample_phyxels)
+from .cut_surface import CutSurface
+from .cutting.sweep import blade_stations, strip_triangles
+from .devices import resolve_device
+from .meshless import Control, ElasticBody, SubstepStats
 from .meshless.pieces import PieceStats
-from .meshless.rest_map import RestMap
-from .occlusion import OcclusionDisks, OcclusionStats, cut_mesh
-from .scene import MeshShape, Scene
-from .shapes import shape_surface
-from .splitting_cubes.body import CutStats, SplittingCubes
+from .occlusion import OcclusionStats
+from .quaternions import quat_to_matrix
+from .scene import Scene
+from .splitting_cubes.body import CutStats
+from .timing import StageTimer
 from .warm import warm_kernels
 
-__all__ = ["Simulation", "FrameStats", "ToolPose", "CutStats", "OcclusionStats", "PieceStats",
-           "resolve_device"]
-
-#: Primitives are triangulated this much finer than the grid before they are inserted, so
-#: that the input polyhedron's own error stays well below the grid's.
-PRIMITIVE_REFINEMENT = 4
+__all__ = ["Simulation", "SimulationStatus", "FrameStats", "ToolPose", "CutStats",
+           "OcclusionStats", "PieceStats"]
 
 #: Longest travel of the blade's faster end in one quad of its sweep, in grid cells.
 SWEEP_STEP_CELLS = 0.5
-
-#: The surface counts as changed when a vertex moved more than this [m] since it was last
-#: reported changed: a thousandth of a millimetre-scale grid cell; a body at rest after cuts
-#: keeps a float32 tremor of about 1e-7 m per frame that is not news.
-SURFACE_TOLERANCE = 2e-6
-
-#: Cut triangles meet the occlusion disks moved by this many phyxel spacings along the
-#: splitting cubes' perturbation (``SplittingCubes.nudge_direction``).
-OCCLUSION_NUDGE = 1e-3
 
 #: A blade whose motion leaves its axis by more than this (sine of the angle) is cutting.
 CUTTING_SLANT = 0.1
@@ -79,23 +65,6 @@ PARK_CHECK_FRAMES = 10
 
 #: Stage names in frame order; the ROS node appends "encode" and "publish".
 STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface")
-
-
-def resolve_device(device: str) -> str:
-    """Maps ``"auto"`` to ``"cuda:0"`` when Warp sees a CUDA device, else ``"cpu"``.
-
-    Raises:
-        ValueError: ``device`` is not ``auto``, ``cpu`` or an available ``cuda:N``.
-    """
-    wp.config.log_level = wp.LOG_WARNING  # no greeting on every node start
-    wp.init()
-    if device == "auto":
-        return "cuda:0" if wp.is_cuda_available() else "cpu"
-    available = [d.alias for d in wp.get_devices()]
-    if device not in available:
-        raise ValueError(f"device {device!r} is not available; this machine has "
-                         f"{', '.join(['auto'] + available)}")
-    return device
 
 
 @dataclass(frozen=True)
@@ -132,8 +101,42 @@ class FrameStats:
     triangles: int = 0
 
 
+@dataclass(frozen=True)
+class SimulationStatus:
+    """What :meth:`Simulation.status` reports (the counts the node's /diagnostics shows).
+
+    ``device`` and ``integrator`` as made; ``phyxels``; ``triangles`` of the surface;
+    ``nonmanifold_centres`` (pinched cell centres of the surface); ``bonds_severed``
+    (phyxel pairs a cut hid wholly); ``pieces``, ``rigid_pieces`` (cut off small enough to
+    move rigidly) and ``parked_pieces`` (fallen away and fixed where they lie);
+    ``softened_phyxels``; ``substep_s`` the solver's current step [s]; ``kernels_s`` what
+    compiling or loading the kernels took [s]; ``queued_poses`` pushed and not yet
+    stepped; ``frame`` and ``time_s`` [s] since the start or the last reset.
+    """
+
+    device: str
+    integrator: str
+    phyxels: int
+    triangles: int
+    nonmanifold_centres: int
+    bonds_severed: int
+    pieces: int
+    rigid_pieces: int
+    parked_pieces: int
+    softened_phyxels: int
+    substep_s: float
+    kernels_s: float
+    queued_poses: int
+    frame: int
+    time_s: float
+
+
 class Simulation:
-    """Cutting simulation of one scene on one Warp device.
+    """Cutting simulation of one scene on one Warp device: the frame's pipeline between its
+    two owners, the elastic ``body`` (phyxels, solver, occlusion disks, pieces) and the
+    ``cut_surface`` (splitting cubes, node coupling, cut history). The simulation itself
+    holds only what runs between them: the pose queue, the last tool pose, where the
+    blade's sweep ended in rest space, the tool's contact control and the sleep count.
 
     Every kernel a frame can launch is compiled (or loaded from Warp's kernel cache) before
     anything is built (:func:`surgical_cut.warm.warm_kernels`): no frame ever compiles.
@@ -148,24 +151,8 @@ class Simulation:
         self.scene = scene
         self.device = resolve_device(device)
         self.kernels_s = warm_kernels(self.device)
-        cell = scene.resolution.grid_cell
-        edge = None if isinstance(scene.shape, MeshShape) else cell / PRIMITIVE_REFINEMENT
-        self.body = SplittingCubes(*shape_surface(scene, edge_length=edge), cell,
-                                   device=self.device)
-        self.model = Model(sample_phyxels(scene, device=self.device), scene.material,
-                           scene.resolution.phyxel_spacing, self.device)
-        integrator = ImplicitSolver if scene.integrator == "implicit" else Solver
-        self.solver = integrator(self.model, scene.gravity, scene.material.damping)
-        self.substepper = Substepper(self.solver)
-        self.occlusion = OcclusionDisks(self.model, scene.occlusion_samples_per_side)
-        self._rest_map = RestMap(self.model)
-        g = np.asarray(scene.gravity, np.float64)
-        self._down = g / np.linalg.norm(g) if np.linalg.norm(g) > 0 else None
-        if self._down is not None:
-            corners = np.array(np.meshgrid(*scene.bounds.T)).reshape(3, -1).T @ self._down
-            self._park_floor = 2 * corners.max() - corners.min()
-        lo, hi = self.body.grid.origin, self.body.grid.origin + cell * (self.body.grid.dims - 1)
-        self._grid_bounds = np.stack([lo, hi])
+        self.body = ElasticBody(scene, self.device)
+        self.cut_surface = CutSurface(scene, self.body)
         self._control = Control(self.device)
         self._queue: deque[ToolPose] = deque()
         self._restart()
@@ -203,66 +190,71 @@ class Simulation:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         stats = FrameStats()
+        timer = StageTimer(stats.timings)
+        with timer("poses"):
+            path = self._take_poses(stats)
+        with timer("cut"):
+            rest = self._sweep(path)
+        if not stats.poses:
+            del stats.timings["poses"]
+        if not len(rest):
+            del stats.timings["cut"]
+        else:
+            self._body_takes_cut(rest, stats, timer)
+        if self._asleep(path, stats):
+            stats.solver = SubstepStats(force=np.zeros(3), torque=np.zeros(3))
+        else:
+            with timer("substeps"):
+                self._set_tool(path)
+                surface_cut = (lambda: self._surface_takes_cut(rest, stats, timer)) \
+                    if len(rest) else None  # while the body steps: it reads nothing of it
+                stats.solver = self.body.step(self._control, dt, surface_cut)
+                self._after_step(stats)
+            with timer("surface"):
+                self.cut_surface.follow()
+        self._wrench = (stats.solver.force, stats.solver.torque)
+        stats.surface_changed = self.cut_surface.take_changed()
+        self.time += dt
+        self.frame += 1
+        stats.triangles = len(self.surface()[1])
+        return stats
 
-        t0 = time.perf_counter()
+    def _take_poses(self, stats: FrameStats) -> list[ToolPose]:
+        """The frame's path: the last frame's final pose (if any), then every queued pose."""
         path = [] if self.tool_pose is None else [self.tool_pose]
         while self._queue:
             self.tool_pose = self._queue.popleft()
             path.append(self.tool_pose)
             stats.poses += 1
-        if stats.poses:
-            stats.timings["poses"] = time.perf_counter() - t0
+        return path
 
-        rest = np.zeros((0, 3, 3))
-        if len(path) >= 2:
-            t0 = time.perf_counter()
-            tool = self.scene.tool
-            stations = blade_stations(np.array([p.position for p in path]),
-                                      np.array([p.quat_xyzw for p in path]), tool.blade_start,
-                                      tool.blade_end,
-                                      SWEEP_STEP_CELLS * self.scene.resolution.grid_cell)
-            rest = self._sweep_to_rest(stations)
-            if len(rest):
-                stats.timings["cut"] = time.perf_counter() - t0
-                self._weaken_bonds(rest, stats)
+    def _sweep(self, path: list[ToolPose]) -> np.ndarray:
+        """The blade's sweep along ``path`` as rest-space cut triangles (K, 3, 3) [m]; none
+        for fewer than two poses."""
+        if len(path) < 2:
+            return np.zeros((0, 3, 3))
+        tool = self.scene.tool
+        stations = blade_stations(np.array([p.position for p in path]),
+                                  np.array([p.quat_xyzw for p in path]), tool.blade_start,
+                                  tool.blade_end,
+                                  SWEEP_STEP_CELLS * self.scene.resolution.grid_cell)
+        return self._sweep_to_rest(stations)
 
+    def _asleep(self, path: list[ToolPose], stats: FrameStats) -> bool:
+        """Whether the body sleeps this frame: at rest for ``SLEEP_FRAMES`` frames, and no
+        tool motion, cut or surface change since (each wakes it)."""
         moved = any(not (np.array_equal(p.position, path[0].position)
                          and np.array_equal(p.quat_xyzw, path[0].quat_xyzw)) for p in path[1:])
-        if moved or stats.occlusion is not None or self._surface_dirty:
-            self._still_frames = 0  # awake: a cut always is (it sets stats.occlusion)
-        if self._still_frames >= SLEEP_FRAMES:
-            stats.solver = SubstepStats(force=np.zeros(3), torque=np.zeros(3))
-            self._wrench = (stats.solver.force, stats.solver.torque)
-        else:
-            t0 = time.perf_counter()
-            self._set_tool(path)
-            # the surface's part of the cut needs nothing the substeps make: it runs while
-            # they do (on a GPU), and its host time counts as the cut's, not the substeps'
-            cut_before = stats.timings.get("cut", 0.0)
-            meanwhile = (lambda: self._cut_surface(rest, stats)) if len(rest) else None
-            stats.solver = self.substepper.frame(self._control, dt, meanwhile)
-            self._wrench = (stats.solver.force, stats.solver.torque)
-            if self._down is not None and self.frame % PARK_CHECK_FRAMES == 0 and \
-                    self.solver.pieces.park(self.substepper.state, self._down,
-                                            self._park_floor):
-                stats.pieces = self.solver.pieces.stats
-            still = stats.solver.contacts == 0 and stats.solver.max_speed < SLEEP_SPEED
-            self._still_frames = self._still_frames + 1 if still else 0
-            stats.timings["substeps"] = (time.perf_counter() - t0
-                                         - (stats.timings.get("cut", 0.0) - cut_before))
+        if moved or stats.occlusion is not None or self.cut_surface.changed:
+            self._still_frames = 0
+        return self._still_frames >= SLEEP_FRAMES
 
-            t0 = time.perf_counter()
-            self._deform_surface()
-            stats.timings["surface"] = time.perf_counter() - t0
-
-        if self._surface_dirty:
-            self._surface_dirty = False
-            stats.surface_changed = True
-
-        self.time += dt
-        self.frame += 1
-        stats.triangles = len(self.body.surface()[1])
-        return stats
+    def _after_step(self, stats: FrameStats) -> None:
+        """Parks fallen pieces every ``PARK_CHECK_FRAMES`` frames and counts frames at rest."""
+        if self.frame % PARK_CHECK_FRAMES == 0 and (parked := self.body.park_fallen()):
+            stats.pieces = parked
+        still = stats.solver.contacts == 0 and stats.solver.max_speed < SLEEP_SPEED
+        self._still_frames = self._still_frames + 1 if still else 0
 
     def _set_tool(self, path: list[ToolPose]) -> None:
         """The tool's contact capsule for this frame: its blade segment, swept from the
@@ -292,29 +284,21 @@ class Simulation:
         move = 0.5 * (end[0] + end[1] - start[0] - start[1])
         across = np.linalg.norm(np.cross(blade, move))
         sideways = across > CUTTING_SLANT * np.linalg.norm(blade) * np.linalg.norm(move)
-        radius = tool.shaft_radius + 0.5 * self.model.spacing
+        radius = tool.shaft_radius + 0.5 * self.body.spacing
         self._control.set_tool(start, end, 0.0 if sideways else radius)
         if not sideways:  # a sideways blade pushes nothing anyway: no mapping needed
-            self._rest_map.release_pierced(self.substepper.state, self.solver.pieces.piece,
-                                           self._control, self.body.shape_mesh)
+            self.body.release_pierced(self._control, self.cut_surface.cubes.shape_mesh)
 
     def _sweep_to_rest(self, stations: np.ndarray) -> np.ndarray:
         """The frame's blade sweep (stations (S, B + 1, 3), world [m]) as rest-space cut
         triangles. The first station is where the last frame's sweep ended in rest space:
         the deformation has moved since, and mapping it again would leave a seam between
         the two frames' cuts that the disks' rays could see through."""
-        rest = self._rest_map(self.substepper.state, stations.reshape(-1, 3),
-                              self.solver.pieces.piece).reshape(stations.shape)
+        rest = self.body.to_rest(stations.reshape(-1, 3)).reshape(stations.shape)
         if self._blade_rest is not None and self._blade_rest.shape == rest[0].shape:
             rest[0] = self._blade_rest
         self._blade_rest = rest[-1].copy()
-        return self._inside_grid(strip_triangles(rest))
-
-    def _inside_grid(self, rest: np.ndarray) -> np.ndarray:
-        """Rest-space triangles (K, 3, 3) [m] less those wholly outside the grid."""
-        lo, hi = self._grid_bounds
-        inside = (rest.max(axis=1) >= lo).all(axis=1) & (rest.min(axis=1) <= hi).all(axis=1)
-        return rest[inside]
+        return self.cut_surface.inside_grid(strip_triangles(rest))
 
     def _to_rest(self, triangles: np.ndarray) -> np.ndarray:
         """World-space triangles (K, 3, 3) [m] mapped to rest space through the current
@@ -322,75 +306,23 @@ class Simulation:
         tri = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
         if len(tri) == 0:
             return tri
-        return self._inside_grid(
-            self._rest_map(self.substepper.state, tri.reshape(-1, 3),
-                           self.solver.pieces.piece).reshape(-1, 3, 3))
+        return self.cut_surface.inside_grid(
+            self.body.to_rest(tri.reshape(-1, 3)).reshape(-1, 3, 3))
 
-    def _weaken_bonds(self, rest: np.ndarray, stats: FrameStats) -> None:
-        """The occlusion and model stages of rest-space cut triangles (K, 3, 3) [m]: disks,
-        refitted rows, pieces; the surface's node kernels are updated past the cuts."""
-        t0 = time.perf_counter()
-        # the splitting cubes' perturbation, larger: a cut through a row of phyxels (a
-        # lattice plane) leaves each of them on one definite side, the side its nodes are on
-        rest = rest + OCCLUSION_NUDGE * self.model.spacing * self.body.nudge_direction
-        self._cuts.append(rest)
-        self._cut_mesh = None  # built when the surface coupling needs it (_all_cuts)
-        mesh = cut_mesh(rest, self.device)  # the disks' rays and the nodes' both test it
-        self._fresh_cuts.append((rest, mesh))  # nodes see fewer phyxels now (may be new)
-        stats.occlusion = self.occlusion.update(rest, mesh)
-        stats.timings["occlusion"] = time.perf_counter() - t0
+    def _body_takes_cut(self, rest: np.ndarray, stats: FrameStats, timer: StageTimer) -> None:
+        """Rest-space cut triangles (K, 3, 3) [m] into the cut history, the body's disks
+        (the occlusion stage) and, when bonds changed, its refit and pieces (the model's)."""
+        with timer("occlusion"):
+            stats.occlusion = self.body.occlude(*self.cut_surface.record(rest))
         if stats.occlusion.rows:
-            t0 = time.perf_counter()
-            self.model.update_mls(self.occlusion.changed)
-            self.solver.refresh()
-            # a bond weakened splits nothing: only one brought to 0 can cut a piece off
-            stats.pieces = self.solver.pieces.update() if stats.occlusion.newly_severed \
-                else self.solver.pieces.stats
-            stats.timings["model"] = time.perf_counter() - t0
+            with timer("model"):
+                stats.pieces = self.body.refit(stats.occlusion)
 
-    def _cut_surface(self, rest: np.ndarray, stats: FrameStats) -> None:
-        """The part of a cut that only the surface needs: rest-space cut triangles (K, 3, 3)
-        [m] into the splitting cubes, and the surface's nodes past them (``_follow_cuts``).
-        Its host time is added to the cut's."""
-        t0 = time.perf_counter()
-        stats.cut = self.body.cut(rest)
-        if stats.cut.new_edges:
-            self._surface_dirty = True
-        self._follow_cuts()
-        stats.timings["cut"] += time.perf_counter() - t0
-
-    def _follow_cuts(self) -> None:
-        """The surface's node coupling, made or brought past the cuts it has not seen."""
-        keys = self.body.node_keys()
-        if self._coupling is None:
-            self._coupling = NodeCoupling(self.model, self.body.node_positions(),
-                                          self._all_cuts(), keys)
-        elif self._fresh_cuts:
-            grows = len(keys) > self._coupling.count  # new nodes see past every cut
-            self._coupling = self._coupling.update(
-                keys, self.body.node_positions(), self._all_cuts() if grows else None,
-                self._fresh_cuts[0][1] if len(self._fresh_cuts) == 1 else
-                cut_mesh(np.concatenate([tri for tri, _ in self._fresh_cuts]), self.device))
-        self._fresh_cuts = []
-
-    def _deform_surface(self) -> None:
-        """Moves the surface with the phyxels: grid nodes by eq. 5, vertices from nodes."""
-        self._follow_cuts()
-        node_u, node_grad = self._coupling.displacements(self.solver, self.substepper.state)
-        vertices = self.body.deform(node_u, node_grad)
-        if (self._reported is None or len(self._reported) != len(vertices)
-                or (len(vertices) and np.abs(vertices - self._reported).max()
-                    > SURFACE_TOLERANCE)):
-            self._reported = vertices.copy()
-            self._surface_dirty = True
-
-    def _all_cuts(self):
-        """BVH (``wp.Mesh``) of every cut triangle so far, rest space, or None before any:
-        built when first asked after a cut (most cutting frames add no grid node and need
-        only their own triangles)."""
-        if self._cut_mesh is None and self._cuts:
-            self._cut_mesh = cut_mesh(np.concatenate(self._cuts), self.device)
-        return self._cut_mesh
+    def _surface_takes_cut(self, rest: np.ndarray, stats: FrameStats,
+                           timer: StageTimer) -> None:
+        """Rest-space cut triangles (K, 3, 3) [m] into the cut surface (the cut's stage)."""
+        with timer("cut"):
+            stats.cut = self.cut_surface.cut(rest)
 
     # -- output ------------------------------------------------------------------------------
 
@@ -401,7 +333,7 @@ class Simulation:
             vertices [m], (V, 3) float32; triangles (T, 3) int32, counter-clockwise seen
             from outside. A piece shares its vertices; the two walls of a cut have their own.
         """
-        return self.body.surface()
+        return self.cut_surface.surface()
 
     def contact_wrench(self) -> tuple[np.ndarray, np.ndarray]:
         """What the tissue exerts on the tool, averaged over the last frame, tissue (world)
@@ -412,7 +344,25 @@ class Simulation:
     def cut_walls(self) -> np.ndarray:
         """Which triangles of ``surface()`` are walls of a cut, (T,) bool (the rest is the
         tissue's initial surface)."""
-        return self.body.rest_surface.cut_faces
+        return self.cut_surface.cut_walls()
+
+    @property
+    def control(self) -> Control:
+        """The tool's contact capsule of the last frame, as the body's kernels read it."""
+        return self._control
+
+    def status(self) -> SimulationStatus:
+        """The simulation's counts now (see :class:`SimulationStatus`)."""
+        pieces = self.body.pieces.stats
+        return SimulationStatus(
+            device=self.device, integrator=self.scene.integrator, phyxels=self.body.model.count,
+            triangles=len(self.surface()[1]),
+            nonmanifold_centres=self.cut_surface.cubes.rest_surface.nonmanifold_centres,
+            bonds_severed=self.body.occlusion.severed, pieces=pieces.pieces,
+            rigid_pieces=pieces.rigid_pieces, parked_pieces=pieces.parked_pieces,
+            softened_phyxels=self.body.model.softened, substep_s=self.body.solver.stable_dt,
+            kernels_s=self.kernels_s, queued_poses=len(self._queue), frame=self.frame,
+            time_s=self.time)
 
     def cut(self, triangles: np.ndarray) -> FrameStats:
         """Cuts the tissue with world-space triangles [m], (K, 3, 3), at once, as the
@@ -433,23 +383,18 @@ class Simulation:
         if not np.isfinite(tri).all():
             raise ValueError("cut triangles contain non-finite coordinates")
         stats = FrameStats()
-        t0 = time.perf_counter()
-        rest = self._to_rest(tri)
-        stats.timings["cut"] = time.perf_counter() - t0
+        timer = StageTimer(stats.timings)
+        with timer("cut"):
+            rest = self._to_rest(tri)
         if len(rest):
-            self._weaken_bonds(rest, stats)
-        self._cut_surface(rest, stats)
+            self._body_takes_cut(rest, stats, timer)
+        self._surface_takes_cut(rest, stats, timer)
         return stats
 
     def reset(self) -> None:
         """Back to the uncut rest shape at time 0, with no queued poses."""
+        self.cut_surface.reset()
         self.body.reset()
-        self.substepper.reset()
-        self.occlusion.reset()
-        self.model.pair_weights.fill_(1.0)
-        self.model.update_mls()
-        self.solver.refresh()
-        self.solver.pieces.reset()
         self._restart()
 
     def _restart(self) -> None:
@@ -457,14 +402,7 @@ class Simulation:
         self.time = 0.0
         self.frame = 0
         self.tool_pose: ToolPose | None = None
-        self._surface_dirty = True
-        self._coupling: NodeCoupling | None = None
-        self._cuts: list[np.ndarray] = []  # rest-space cut triangles, per cut
-        # those the surface coupling has not seen, with their BVHs
-        self._fresh_cuts: list[tuple[np.ndarray, wp.Mesh]] = []
         self._blade_rest: np.ndarray | None = None  # the last sweep's end, rest space
-        self._cut_mesh = None
-        self._reported: np.ndarray | None = None
         self._wrench = (np.zeros(3), np.zeros(3))
         self._still_frames = 0  # frames in a row at rest, no contact
 
@@ -476,4 +414,4 @@ class Simulation:
     @property
     def phyxel_count(self) -> int:
         """Number of meshless samples (phyxels)."""
-        return self.model.count
+        return self.body.model.count

@@ -1,12 +1,56 @@
-"""Summaries of per-frame stage timings: median, p95 and max in milliseconds."""
+"""Stage timings of a frame (``StageTimer``) and their summaries: median, p95 and max in
+milliseconds."""
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+import time
+from contextlib import contextmanager
+from typing import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["summarize"]
+__all__ = ["StageTimer", "summarize"]
+
+
+class StageTimer:
+    """Times the stages of one frame into ``timings`` [s], by stage name::
+
+        with timer("cut"):
+            ...
+
+    A stage entered inside another pauses the outer one, so each second counts once, in the
+    innermost stage: the surface's part of a cut that runs during the solve counts as the
+    cut's, not the solve's. A stage run twice in a frame adds up.
+
+    Args:
+        timings: where the seconds go (a frame's ``FrameStats.timings``).
+        clock: a monotonic clock [s].
+    """
+
+    def __init__(self, timings: dict[str, float],
+                 clock: Callable[[], float] = time.perf_counter):
+        self.timings = timings
+        self._clock = clock
+        self._open: list[str] = []  # the stages entered, innermost last
+        self._since = 0.0  # when the innermost stage last started counting
+
+    @contextmanager
+    def __call__(self, stage: str) -> Iterator[None]:
+        self._lap()
+        self._open.append(stage)
+        self.timings.setdefault(stage, 0.0)
+        try:
+            yield
+        finally:
+            self._lap()
+            self._open.pop()
+
+    def _lap(self) -> None:
+        """Counts the time since the last lap to the innermost open stage."""
+        now = self._clock()
+        if self._open:
+            self.timings[self._open[-1]] += now - self._since
+        self._since = now
 
 
 def summarize(samples: Mapping[str, Sequence[float]]) -> dict[str, dict[str, float]]:

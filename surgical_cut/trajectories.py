@@ -18,6 +18,8 @@ from typing import Callable
 
 import numpy as np
 
+from .quaternions import yaw_quat
+
 __all__ = ["Trajectory", "make_trajectory", "TRAJECTORIES"]
 
 TRAJECTORIES = ("incision", "circle", "random")
@@ -39,13 +41,6 @@ class Trajectory:
         return self._pose(t)
 
 
-def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
-    """Rotations about +z (the blade axis) by ``yaw`` [rad], (N, 4) xyzw."""
-    q = np.zeros((len(yaw), 4))
-    q[:, 2], q[:, 3] = np.sin(yaw / 2), np.cos(yaw / 2)
-    return q
-
-
 def _polyline(points: np.ndarray, speed: float) -> tuple[float, Callable]:
     """Constant-speed motion through ``points`` [m] (K, 3); yaw follows the horizontal heading."""
     seg = np.diff(points, axis=0)
@@ -55,7 +50,7 @@ def _polyline(points: np.ndarray, speed: float) -> tuple[float, Callable]:
         pos = np.stack([np.interp(t, arrive, points[:, k]) for k in range(3)], axis=1)
         i = np.clip(np.searchsorted(arrive, t, side="right") - 1, 0, len(seg) - 1)
         heading = np.arctan2(seg[i, 1], seg[i, 0])
-        return pos, _yaw_quat(heading)
+        return pos, yaw_quat(heading)
 
     return float(arrive[-1]), pose
 
@@ -121,6 +116,6 @@ def make_trajectory(name: str, bounds: np.ndarray, *, speed: float = 0.02,
         pos = np.empty((len(t), 3))
         pos[:, :2] = c[:2] + half[:2] * w[:, :2]
         pos[:, 2] = top + _MARGIN - (depth + _MARGIN) * envelope * (0.75 + 0.25 * w[:, 2])
-        return pos, _yaw_quat(np.pi * w[:, 2])
+        return pos, yaw_quat(np.pi * w[:, 2])
 
     return Trajectory(name, duration, wander)

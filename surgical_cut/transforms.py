@@ -6,19 +6,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .cutting.sweep import quat_to_matrix
+from .quaternions import quat_product, quat_to_matrix
 
 __all__ = ["RigidTransform"]
-
-
-def _quat_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of xyzw quaternions (4,)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
 
 
 class RigidTransform:
@@ -51,7 +41,7 @@ class RigidTransform:
 
     def apply(self, position: np.ndarray, quat_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A pose in D [m], unit xyzw -> the same pose in the tissue frame."""
-        q = _quat_product(self.quat_xyzw, quat_xyzw)
+        q = quat_product(self.quat_xyzw, quat_xyzw)
         return self.rotation @ position + self.translation, q / np.linalg.norm(q)
 
     def to_frame(self, vector: np.ndarray) -> np.ndarray:

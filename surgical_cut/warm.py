@@ -22,7 +22,17 @@ import time
 
 import warp as wp
 
-__all__ = ["warm_kernels"]
+from .cut_surface import coupling_kernels
+from .devices import DEVICES_HELP, resolve_device
+from .meshless import kernels, pieces, rest_map
+from .occlusion import kernels as occlusion_kernels
+from .splitting_cubes import kernels as splitting_cubes_kernels
+
+__all__ = ["warm_kernels", "KERNEL_MODULES"]
+
+#: Every module that holds kernels a session can launch.
+KERNEL_MODULES = (kernels, pieces, rest_map, occlusion_kernels, splitting_cubes_kernels,
+                  coupling_kernels)
 
 
 def warm_kernels(device: str) -> float:
@@ -34,22 +44,18 @@ def warm_kernels(device: str) -> float:
     Returns:
         the seconds it took: a few with a full cache, tens on a cold 2-core CPU.
     """
-    from . import simulation  # noqa: F401  (imports every subsystem and its kernels)
-
     start = time.perf_counter()
-    wp.load_module(__package__, device=device, recursive=True, max_workers=os.cpu_count() or 1)
+    wp.force_load(device=device, modules=[wp.get_module(m.__name__) for m in KERNEL_MODULES],
+                  max_workers=os.cpu_count() or 1)
     return time.perf_counter() - start
 
 
 def main(argv=None) -> int:
     """Console script ``surgical_cut_warm``: fills the kernel cache for a device."""
-    from .simulation import resolve_device
-
     ap = argparse.ArgumentParser(prog="surgical_cut_warm", description=(
         "Compiles every Warp kernel of surgical_cut into the kernel cache, so that the first "
         "session on this machine starts without compiling."))
-    ap.add_argument("--device", default="auto", help="'auto' (CUDA when present, else CPU), "
-                    "'cpu' or 'cuda:N'")
+    ap.add_argument("--device", default="auto", help=DEVICES_HELP)
     args = ap.parse_args(argv)
     try:
         device = resolve_device(args.device)

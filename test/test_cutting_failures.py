@@ -39,14 +39,14 @@ def _run(sim):
     (damping only takes energy away, so that is at most integration error), the largest
     speed of an elastic phyxel [m/s], and the last frame's stats."""
     done, excess, fastest, stats = 0, -np.inf, 0.0, None
-    rigid = sim.solver.pieces.piece
+    rigid = sim.body.pieces.piece
     while done < STEPS:
         stats = sim.step(FRAME)
         done += max(stats.solver.substeps, 1)
-        state = sim.substepper.state
+        state = sim.body.state
         x, v = state.x.numpy(), state.v.numpy()
         assert np.isfinite(x).all() and np.isfinite(v).all()
-        e = sim.solver.energy(state)
+        e = sim.body.solver.energy(state)
         excess = max(excess, e["elastic"] + e["kinetic"] + e["potential"])
         elastic = rigid.numpy() < 0
         fastest = max(fastest, float(np.linalg.norm(v[elastic], axis=1).max()))
@@ -74,8 +74,8 @@ def test_a_cut_that_isolates_a_few_phyxels_moves_them_rigidly(sim, count):
     assert stats.pieces.pieces == 2 and stats.occlusion.severed > 0
     mesh = _check(sim)
     assert len(mesh.split(only_watertight=False)) == 2  # the block and the cut-out piece
-    rigid = sim.solver.pieces.piece.numpy() >= 0
-    fall = (sim.substepper.state.x.numpy() - sim.model.rest.numpy())[rigid, 2]
+    rigid = sim.body.pieces.piece.numpy() >= 0
+    fall = (sim.body.state.x.numpy() - sim.body.model.rest.numpy())[rigid, 2]
     assert (fall < -0.005).all()  # [m] loose, it falls out under gravity
 
 
@@ -102,7 +102,7 @@ def test_a_tool_that_jumps_30_mm_between_two_poses_cuts_all_it_swept(sim):
     sim.push_tool_pose(FRAME, [0.0, 0.015, 0.0], [0, 0, 0, 1])
     stats = sim.step(FRAME)
     assert stats.cut.new_edges > 0
-    walls = sim.surface()[0][sim.body.surface()[1][sim.cut_walls()].ravel()]
+    walls = sim.surface()[0][sim.cut_surface.cubes.surface()[1][sim.cut_walls()].ravel()]
     assert walls[:, 1].min() < -0.013 and walls[:, 1].max() > 0.013  # all the way
     _check(sim)
 
@@ -142,12 +142,12 @@ def test_a_piece_that_fell_away_is_parked_and_the_body_comes_to_rest(sim):
     sim.reset()
     stats = sim.cut(box_triangles([-0.5 * LATTICE, 0.0, 0.006], [2.5 * LATTICE, LATTICE, 0.012]))
     assert stats.pieces.free_pieces == 1 and stats.pieces.parked_pieces == 0
-    loose = sim.solver.pieces.piece.numpy() >= 0
+    loose = sim.body.pieces.piece.numpy() >= 0
     parked = None
     for _ in range(60):
         frame = sim.step(FRAME)
         if frame.pieces is not None and frame.pieces.parked_pieces:
-            parked = sim.substepper.state.x.numpy()[loose].copy()
+            parked = sim.body.state.x.numpy()[loose].copy()
             break
     assert parked is not None, "the loose piece was never parked"
     assert (parked[:, 2] < sim.scene.bounds[0, 2] - 0.02).all()  # 20 mm below the block
@@ -157,6 +157,6 @@ def test_a_piece_that_fell_away_is_parked_and_the_body_comes_to_rest(sim):
         if frame.solver.substeps == 0:
             break
     assert frame.solver.substeps == 0, "the body never came to rest"  # asleep
-    np.testing.assert_array_equal(sim.substepper.state.x.numpy()[loose], parked)
+    np.testing.assert_array_equal(sim.body.state.x.numpy()[loose], parked)
     sim.reset()
-    assert sim.solver.pieces.parked == 0 and sim.model.fixed.numpy()[loose].sum() == 0
+    assert sim.body.pieces.parked == 0 and sim.body.model.fixed.numpy()[loose].sum() == 0

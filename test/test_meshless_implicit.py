@@ -103,8 +103,7 @@ def test_one_step_matches_the_oracle_backward_euler_step():
     np.testing.assert_allclose(out.v.numpy(), v2, atol=3e-3 * np.abs(v2).max())
     np.testing.assert_allclose(out.x.numpy(), x2, atol=3e-3 * np.abs(v2).max() * dt)
     # at the default tolerance CG stops early, within a few percent of the step: this
-    # white-noise state is all stiff modes, where the block-Jacobi norm stops at 2.3 % (the
-    # isotropic diagonal it replaced: 0.7 %); along the incision it is the nearer of the two
+    # white-noise state is all stiff modes, where the block-Jacobi norm stops about 2 % off
     solver = ImplicitSolver(model, gravity, 3.0)
     solver.step(state, out, Control("cpu"), dt)
     np.testing.assert_allclose(out.v.numpy(), v2, atol=3e-2 * np.abs(v2).max())
@@ -199,11 +198,11 @@ def test_contact_holds_the_pressed_phyxels_on_the_tool_and_feels_their_force():
 
 def test_a_slender_beam_settles_without_swaying():
     from surgical_cut import load_scene
-    from surgical_cut.meshless import NodeCoupling
+    from surgical_cut.cut_surface import NodeCoupling
     from surgical_cut.reference.cantilever import Cantilever
 
-    # slow bending is what a CG solve cut short leaves behind: with 100 iterations at most
-    # this tip swung between 1.8 and 3.5 mm about its 2.3 mm sag
+    # slow bending is what a CG solve cut short leaves behind: capped at 100 iterations, CG
+    # leaves this tip swinging about its 2.3 mm sag by over half of it
     beam = Cantilever()
     spacing = beam.height / 5
     scene = load_scene(beam.scene(spacing, damping=175.0))
@@ -223,8 +222,8 @@ def test_the_coarse_space_takes_fewer_iterations_to_a_sag_at_least_as_accurate()
     """A clamped 480-phyxel block sagging from rest under gravity for 40 frames: CG with the
     two-level preconditioner takes fewer iterations than with Jacobi alone, and ends as near
     the state that tightly converged solves reach: both within 1 % of the sag, and which of
-    the two is nearer is round-off (the order of a sum in the stiffness product swapped
-    them), so the two-level error may be up to twice Jacobi's."""
+    the two is nearer is round-off (the order of a sum in the stiffness product decides
+    it), so the two-level error may be up to twice Jacobi's."""
     def sag(**options):
         model, _ = clamped_block(spacing=0.002, damping=30.0)
         solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0, **options)
@@ -278,36 +277,34 @@ def test_the_coarse_operator_probed_a_colour_at_a_time_is_p_t_a_p(monkeypatch, c
     monkeypatch.setattr(wp.config, "enable_cpu_blocks", cpu_blocks)
     model, _ = clamped_block(spacing=0.002, size=(0.06, 0.008, 0.008))
     solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0)
-    colours = solver._colour.numpy()[:solver.coarse_size // 3]
+    colours = solver.aggregate_colours
     assert len(np.unique(colours)) < len(colours)
-    solver._dt = 1.0 / 60.0
-    solver._tangents(model.state().x, model.state().plastic)
-    solver._probe_coarse()
-    aggregate = solver._aggregate.numpy()
+    solver.linearise(model.state(), 1.0 / 60.0)
+    solver.probe_coarse()
+    aggregate = solver.aggregates
     product = np.zeros((model.count, 3, solver.coarse_size))
-    out = wp.zeros(model.count, dtype=wp.vec3)
     for col in range(solver.coarse_size):
         column = np.zeros((model.count, 3), np.float32)
         column[aggregate == col // 3, col % 3] = 1.0
-        solver._apply_matrix(wp.array(column, dtype=wp.vec3), out)
+        out, _ = solver.apply_matrix(wp.array(column, dtype=wp.vec3))
         product[:, :, col] = out.numpy()
     coarse = np.zeros((solver.coarse_size, solver.coarse_size))
     for a in range(solver.coarse_size // 3):
         coarse[3 * a:3 * a + 3] = product[aggregate == a].sum(axis=0)
     coarse = 0.5 * (coarse + coarse.T)
-    inverse = solver._coarse_inverse.numpy().reshape(solver.coarse_size, -1)
+    inverse = solver.coarse_inverse
     assert inverse.shape[1] % 4 == 0 and not inverse[:, solver.coarse_size:].any()
     np.testing.assert_allclose(inverse[:, :solver.coarse_size] @ coarse,
                                np.eye(solver.coarse_size), atol=1e-4)
     r = np.random.default_rng(5).normal(size=(model.count, 3))
     restricted = np.stack([r[aggregate == a].sum(axis=0)
                            for a in range(solver.coarse_size // 3)]).ravel()
-    solver._coarse_solve(wp.array(r.astype(np.float32), dtype=wp.vec3))
-    np.testing.assert_allclose(solver._coarse_r.numpy()[:solver.coarse_size], restricted,
+    coarse_r, coarse_z = solver.coarse_solve(wp.array(r.astype(np.float32), dtype=wp.vec3))
+    np.testing.assert_allclose(coarse_r[:solver.coarse_size], restricted,
                                rtol=1e-5, atol=1e-5)
-    assert not solver._coarse_r.numpy()[solver.coarse_size:].any()  # the fours' padding
-    np.testing.assert_allclose(solver._coarse_z.numpy(), np.linalg.solve(coarse, restricted),
-                               rtol=1e-3, atol=1e-3 * np.abs(solver._coarse_z.numpy()).max())
+    assert not coarse_r[solver.coarse_size:].any()  # the fours' padding
+    np.testing.assert_allclose(coarse_z, np.linalg.solve(coarse, restricted),
+                               rtol=1e-3, atol=1e-3 * np.abs(coarse_z).max())
 
 
 @pytest.mark.parametrize("body", ["jittered", "clamped"])
@@ -329,7 +326,7 @@ def test_the_block_jacobi_preconditioner_inverts_the_diagonal_blocks_of_a(cloud,
             e = np.zeros((model.count, 3), np.float32)
             e[j, axis] = 1.0
             blocks[j, :, axis] = solver.matrix_action(wp.array(e, dtype=wp.vec3))[j]
-    inverse = solver._inverse.numpy().astype(np.float64)
+    inverse = solver.block_inverse.astype(np.float64)
     fixed = model.fixed.numpy() != 0
     assert fixed.any() == (body == "clamped")
     np.testing.assert_array_equal(inverse[fixed], np.broadcast_to(np.eye(3), (fixed.sum(), 3, 3)))
@@ -348,20 +345,17 @@ def test_the_matrix_product_sums_x_dot_ax_over_every_phyxel_by_blocks(cloud, mon
     # multiple of 256)
     import warp as wp
 
-    from surgical_cut.meshless.kernels import CG_PAP, REDUCE_BLOCK
+    from surgical_cut.meshless.kernels import REDUCE_BLOCK
 
     model, solver, rest, *_ = cloud
     assert model.count % REDUCE_BLOCK
     monkeypatch.setattr(wp.config, "enable_cpu_blocks", cpu_blocks)
-    solver._dt = 1.0 / 60.0
-    solver._tangents(model.state().x, model.state().plastic)
+    solver.linearise(model.state(), 1.0 / 60.0)
     x = wp.array(np.random.default_rng(4).normal(size=rest.shape).astype(np.float32),
                  dtype=wp.vec3)
-    ax = wp.zeros_like(x)
-    solver._scalars.zero_()
-    solver._apply_matrix(x, ax, CG_PAP)
+    ax, dot = solver.apply_matrix(x)
     expected = np.sum(x.numpy().astype(np.float64) * ax.numpy().astype(np.float64))
-    assert solver._scalars.numpy()[CG_PAP] == pytest.approx(expected, rel=1e-6)
+    assert dot == pytest.approx(expected, rel=1e-6)
 
 
 @pytest.mark.parametrize("cpu_blocks", [False, True])
@@ -375,8 +369,6 @@ def test_the_matrix_product_in_lanes_is_the_one_thread_product(cloud, monkeypatc
     slot fewer than others."""
     import warp as wp
 
-    from surgical_cut.meshless.kernels import CG_PAP
-
     monkeypatch.setattr(wp.config, "enable_cpu_blocks", cpu_blocks)
     model, one, rest, *_ = cloud
     assert len(np.unique(model.rev_degree.numpy() % lanes)) > 1
@@ -385,12 +377,10 @@ def test_the_matrix_product_in_lanes_is_the_one_thread_product(cloud, monkeypatc
                  dtype=wp.vec3)
     products, dots = [], []
     for solver in (one, several):
-        solver._dt = 1.0 / 60.0
-        solver._tangents(model.state().x, model.state().plastic)
-        solver._scalars.zero_()
-        solver._apply_matrix(x, solver._ap, CG_PAP)
-        products.append(solver._summed(solver._ap).numpy()[:model.count])
-        dots.append(solver._scalars.numpy()[CG_PAP])
+        solver.linearise(model.state(), 1.0 / 60.0)
+        product, dot = solver.apply_matrix(x)
+        products.append(product.numpy())
+        dots.append(dot)
     np.testing.assert_allclose(products[1], products[0], rtol=0,
                                atol=1e-5 * np.abs(products[0]).max())
     assert dots[1] == pytest.approx(dots[0], rel=1e-5)
@@ -414,9 +404,9 @@ def test_lanes_must_be_at_least_one(cloud):
 
 def test_phyxels_fixed_after_the_coarse_space_was_made_stay_out_of_cg():
     """A piece parked after the aggregates were made (its phyxels fixed): the coarse
-    correction must not reach them, where A's identity rows would make it unsymmetric.
-    When it did, a clamped block with its middle slice fixed took 475 iterations over the
-    next 5 frames with the coarse space against Jacobi's 68; now no more than Jacobi's."""
+    correction must not reach them, where A's identity rows would make it unsymmetric (and
+    make CG on a clamped block with its middle slice fixed take several times Jacobi's
+    iterations): CG takes no more than Jacobi's."""
     def iterations(coarse):
         model, _ = clamped_block(spacing=0.002, damping=30.0)
         solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0, coarse=coarse)
@@ -429,7 +419,7 @@ def test_phyxels_fixed_after_the_coarse_space_was_made_stay_out_of_cg():
         fixed[parked] = 1
         model.fixed.assign(fixed)
         count = sum(stepper.frame(Control("cpu"), 1 / 60).iterations for _ in range(5))
-        assert parked.sum() > 0 and not np.abs(solver._dv.numpy()[parked]).any()
+        assert parked.sum() > 0 and not np.abs(solver.velocity_change[parked]).any()
         return count, solver.coarse_size
 
     (two_level, size), (jacobi, _) = iterations(True), iterations(False)
@@ -445,11 +435,11 @@ def test_a_new_step_length_after_an_aggregate_was_parked_whole_probes_without_it
     solver = ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0)
     stepper = Substepper(solver, use_graphs=False)
     stepper.frame(Control("cpu"), 1 / 60)
-    aggregate = solver._aggregate.numpy()
+    aggregate = solver.aggregates
     fixed = model.fixed.numpy().copy()
     fixed[aggregate == aggregate.max()] = 1
     model.fixed.assign(fixed)
     stats = stepper.frame(Control("cpu"), 1 / 120)  # a new step length: probed again
-    assert solver._coarse_dt == 1 / 120 and stats.iterations > 0
-    assert np.isfinite(solver._coarse_inverse.numpy()).all()
+    assert solver.coarse_step == 1 / 120 and stats.iterations > 0
+    assert np.isfinite(solver.coarse_inverse).all()
     assert np.isfinite(stepper.state.x.numpy()).all()

@@ -6,8 +6,8 @@ import pytest
 import warp as wp
 
 from surgical_cut import load_scene
-from surgical_cut.meshless import Control, Model, NodeCoupling, Solver, sample_phyxels
-from surgical_cut.meshless.coupling import NODE_POINTS
+from surgical_cut.cut_surface import NODE_POINTS, NodeCoupling
+from surgical_cut.meshless import Control, Model, Solver, sample_phyxels
 from surgical_cut.meshless.model import (SUPPORT_MAX_SPACINGS, SUPPORT_POINTS, SUPPORT_SCALE,
                                          find_neighbourhoods)
 from surgical_cut.reference import meshless as ref

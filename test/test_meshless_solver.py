@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from surgical_cut import load_scene
-from surgical_cut.meshless import (Control, ImplicitSolver, Model, NodeCoupling, Solver,
-                                   Substepper, sample_phyxels)
+from surgical_cut.cut_surface import NodeCoupling
+from surgical_cut.meshless import Control, ImplicitSolver, Model, Solver, Substepper, sample_phyxels
 from surgical_cut.meshless.sampling import PhyxelSamples
 from surgical_cut.reference.cantilever import (Cantilever, euler_bernoulli_tip_deflection,
                                                fem_tip_deflection)
@@ -209,7 +209,7 @@ def test_cantilever_sags_close_to_fem_and_beam_theory(solver_class):
     tip = -NodeCoupling(model, beam.tip[None]).displacements(solver, stepper.state)[0].numpy()
     fem = fem_tip_deflection(beam, cells_per_height=4)
     assert fem == pytest.approx(euler_bernoulli_tip_deflection(beam), rel=0.05)
-    # four phyxels across the height: about 13 % too soft (docs/meshless_accuracy.md has the
+    # four phyxels across the height: about 13 % too soft (docs/results/meshless_accuracy-cpu.md has the
     # convergence); a regression bound, not the accuracy goal
     assert tip[0, 2] == pytest.approx(fem, rel=0.2)
 

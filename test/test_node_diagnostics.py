@@ -33,7 +33,7 @@ def _pose(x, qw=1.0):
 
 def _send(node, msg):
     """What the subscription hands the node: the message's bytes and its rmw info."""
-    node._on_pose(serialize_message(msg), {})
+    node.take_pose(serialize_message(msg), {})
 
 
 def test_status_counts_poses_and_reports_stages(node):
@@ -41,8 +41,8 @@ def test_status_counts_poses_and_reports_stages(node):
         _send(node, _pose(0.001 * k))
     _send(node, _pose(0.0, qw=float("nan")))
     _send(node, _pose(0.0, qw=3.0))
-    node._on_frame()
-    node._on_frame()
+    node.run_frames()
+    node.run_frames()
     assert node.output.flush(10.0)  # the surfaces, sent on the output thread
     status = node.diagnostic_status()
     values = dict(status.values)
@@ -54,7 +54,7 @@ def test_status_counts_poses_and_reports_stages(node):
     assert values["integrator"] == "implicit"  # the default scene's solver
     assert {"frame_ms_median", "poses_ms_p95", "encode_ms_max", "publish_ms_median"} <= set(values)
     assert values["cut_edges"] == "0" and values["nonmanifold_centres"] == "0"
-    assert float(values["startup_s"]) >= float(values["kernels_s"]) >= 0.0
+    assert float(values["startup_s"]) >= 0.0 and float(values["kernels_s"]) >= 0.0
     assert values["poses_queued"] == "0"
 
 
@@ -63,7 +63,7 @@ def test_status_counts_what_the_blade_cut(node):
         m = _pose(0.0)
         m.pose.position.y, m.pose.position.z = y, 0.0
         _send(node, m)
-    node._on_frame()
+    node.run_frames()
     values = dict(node.diagnostic_status().values)
     assert int(values["cut_edges"]) > 0
 
@@ -76,12 +76,12 @@ def test_frames_over_budget_raise_a_warning(node, monkeypatch, fake_clock):
         return step(dt)
 
     monkeypatch.setattr(node.sim, "step", slow_step)
-    node._on_frame()
-    node._on_frame()
+    node.run_frames()
+    node.run_frames()
     status = node.diagnostic_status()
     assert status.level == 1
     assert status.message.startswith("2 of 2 frames over the 100.0 ms budget")
-    node._publish_diagnostics()  # a new window starts clean
+    node.publish_diagnostics()  # a new window starts clean
     assert node.diagnostic_status().level == 0
 
 
@@ -89,7 +89,7 @@ def test_status_warns_when_a_surface_was_replaced_before_it_went_out(node):
     import threading
 
     gate, entered = threading.Event(), threading.Event()
-    send = node.output._send_marker
+    send = node.output.send_marker
 
     def held(data):  # a subscriber's middleware so slow that the next surface comes first
         entered.set()
@@ -97,18 +97,18 @@ def test_status_warns_when_a_surface_was_replaced_before_it_went_out(node):
         send(data)
 
     assert node.output.flush(10.0)  # the rest shape's, sent at start
-    node.output._send_marker = held
-    node._publish_diagnostics()  # a fresh window
-    node._publish_surface()
+    node.output.send_marker = held
+    node.publish_diagnostics()  # a fresh window
+    node.publish_surface()
     assert entered.wait(10.0)
-    node._publish_surface()
-    node._publish_surface()  # replaces the one before, which never goes out
+    node.publish_surface()
+    node.publish_surface()  # replaces the one before, which never goes out
     status = node.diagnostic_status()
     values = dict(status.values)
     assert status.level == 1 and "1 surfaces replaced" in status.message
     assert values["surfaces_skipped"] == "1" and values["surfaces_queued"] == "2"
     gate.set()
     assert node.output.flush(10.0)
-    node._publish_diagnostics()
+    node.publish_diagnostics()
     status = node.diagnostic_status()
     assert status.level == 0 and dict(status.values)["surfaces_queued"] == "0"

@@ -26,7 +26,7 @@ def _pose(stamp_ns, xyz=(0.0, 0.0, 0.1), frame="tissue", q=(0.0, 0.0, 0.0, 1.0))
 
 
 def _send(node, msg, sequence_number=None):
-    node._on_pose(serialize_message(msg), {"publication_sequence_number": sequence_number})
+    node.take_pose(serialize_message(msg), {"publication_sequence_number": sequence_number})
 
 
 def _values(node):
@@ -52,7 +52,7 @@ def test_fixed_transform_maps_poses_of_its_frame_into_the_tissue(make_node, base
                      pose_frame_transform=[0.1, 0.0, 0.0, 0.0, 0.0, H, H])
     _send(node, _pose(1 * MS, xyz=(0.01, 0.0, 0.1), frame="psm1_base"))
     _send(node, _pose(2 * MS, frame="tissue"))  # now the wrong frame
-    node._on_frame()
+    node.run_frames()
     np.testing.assert_allclose(node.sim.tool_pose.position, [0.1, 0.01, 0.1], atol=1e-12)
     np.testing.assert_allclose(node.sim.tool_pose.quat_xyzw, [0, 0, H, H])
     assert _values(node)["poses_rejected_wrong_frame"] == "1"
@@ -65,8 +65,8 @@ def test_transform_stamped_input_is_read_like_a_pose(make_node, base):
     m.header.stamp.nanosec = 5 * MS
     m.transform.translation.z = 0.08
     m.transform.rotation.w = 1.0
-    node._on_pose(serialize_message(m), {})
-    node._on_frame()
+    node.take_pose(serialize_message(m), {})
+    node.run_frames()
     np.testing.assert_allclose(node.sim.tool_pose.position, [0, 0, 0.08])
     assert _values(node)["pose_type"] == "TransformStamped"
 
@@ -75,7 +75,7 @@ def test_stamps_backwards_and_duplicated_are_counted_not_used(make_node, base):
     node = make_node(**base)
     for stamp, x in [(10, 0.0), (10, 0.01), (5, 0.02), (11, 0.03)]:
         _send(node, _pose(stamp * MS, xyz=(x, 0.0, 0.1)))
-    node._on_frame()
+    node.run_frames()
     v = _values(node)
     assert v["poses_rejected_stamp_duplicate"] == "1"
     assert v["poses_rejected_stamp_backwards"] == "1"
@@ -94,11 +94,11 @@ def test_a_stream_that_stops_holds_the_tool_and_turns_stale(make_node, base, fak
     node = make_node(**base, stale_timeout=0.05, stopwatch=fake_clock)
     assert _values(node)["stream"] == "waiting"
     _send(node, _pose(1 * MS, xyz=(0.0, 0.0, 0.1)))
-    node._on_frame()
+    node.run_frames()
     assert _values(node)["stream"] == "live"
     fake_clock.advance(0.1)
-    node._on_frame()
-    node._on_frame()
+    node.run_frames()
+    node.run_frames()
     status = node.diagnostic_status()
     values = dict(status.values)
     assert values["stream"] == "stale" and values["stale_events"] == "1"
@@ -112,10 +112,10 @@ def test_stamps_clock_runs_a_frame_once_a_later_pose_closes_it(make_node, base):
     node = make_node(**base, frame_clock="stamps")  # 100 ms frames of stream time
     _send(node, _pose(1000 * MS))
     _send(node, _pose(1050 * MS, xyz=(0.001, 0.0, 0.1)))
-    node._on_frame()
+    node.run_frames()
     assert node.frames == 0 and node.sim.tool_pose is None
     _send(node, _pose(1210 * MS, xyz=(0.002, 0.0, 0.1)))  # closes [1.0, 1.1) and [1.1, 1.2)
-    node._on_frame()
+    node.run_frames()
     assert node.frames == 2 and node.sim.tool_pose.position[0] == pytest.approx(0.001)
 
 

@@ -6,7 +6,8 @@ import pytest
 
 from surgical_cut import load_scene
 from surgical_cut.cutting import plane_triangles
-from surgical_cut.meshless import Model, NodeCoupling, sample_phyxels
+from surgical_cut.cut_surface import NodeCoupling
+from surgical_cut.meshless import Model, sample_phyxels
 from surgical_cut.occlusion import OcclusionDisks, disk_samples
 from surgical_cut.reference.occlusion import EmbreeOccluder, disk_points
 

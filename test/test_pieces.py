@@ -12,15 +12,13 @@ def sim():
     return Simulation(load_scene(default_scene_path()), device="cpu")
 
 
-def test_a_relabelling_that_finds_the_same_number_of_pieces_keeps_them(sim, monkeypatch):
+def test_a_relabelling_that_finds_the_same_number_of_pieces_keeps_them(sim):
     """Bonds only go between labellings, so as many pieces are the same pieces: the labels
-    of every phyxel are read back (``_classify``) only when a piece was split."""
+    of every phyxel are read back (``classifications`` counts it) only when a piece was
+    split."""
     sim.reset()
-    pieces, m = sim.solver.pieces, sim.model
-    classified = []
-    classify = pieces._classify
-    monkeypatch.setattr(pieces, "_classify", lambda: classified.append(1) or classify())
-    assert pieces.update().pieces == 1 and len(classified) == 1  # the first labelling
+    pieces, m = sim.body.pieces, sim.body.model
+    assert pieces.update().pieces == 1 and pieces.classifications == 1  # the first labelling
 
     base, degree, nb = m.edge_base.numpy(), m.degree.numpy(), m.neighbours.numpy()
     free = np.flatnonzero(m.fixed.numpy() == 0)
@@ -30,14 +28,14 @@ def test_a_relabelling_that_finds_the_same_number_of_pieces_keeps_them(sim, monk
     weights[row[:len(row) // 2]] = 0.0  # half of its bonds: still held by the others
     m.pair_weights.assign(weights)
     stats = pieces.update()
-    assert stats.pieces == 1 and stats.rigid_pieces == 0 and len(classified) == 1
+    assert stats.pieces == 1 and stats.rigid_pieces == 0 and pieces.classifications == 1
 
     toward = np.flatnonzero(nb[:len(weights)] == i)  # the slots of the rows that list it
     weights[row] = 0.0
     weights[toward] = 0.0
     m.pair_weights.assign(weights)
     stats = pieces.update()
-    assert len(classified) == 2
+    assert pieces.classifications == 2
     assert stats.pieces == 2 and stats.rigid_pieces == 1 and stats.rigid_phyxels == 1
     assert pieces.piece.numpy()[i] == 0 and (np.delete(pieces.piece.numpy(), i) < 0).all()
     sim.reset()
@@ -60,7 +58,7 @@ def test_new_rigid_pieces_within_the_capacity_keep_the_frames_graph(sim):
     from surgical_cut.meshless.pieces import RIGID_CAPACITY
 
     sim.reset()
-    pieces, m = sim.solver.pieces, sim.model
+    pieces, m = sim.body.pieces, sim.body.model
     free = np.flatnonzero(m.fixed.numpy() == 0)
     pieces.update()
     start, room = pieces.version, pieces.capacity
@@ -76,9 +74,9 @@ def test_new_rigid_pieces_within_the_capacity_keep_the_frames_graph(sim):
     assert versions[-1] - start <= 3  # 33 new sets of rigid pieces, at most 3 new graphs
     for _ in range(3):
         stats = sim.step(1.0 / 60.0)
-        assert np.isfinite(sim.substepper.state.x.numpy()).all()
+        assert np.isfinite(sim.body.state.x.numpy()).all()
     loose = free[3 * np.arange(2 * RIGID_CAPACITY + 1)]
-    v = sim.substepper.state.v.numpy()[loose]
+    v = sim.body.state.v.numpy()[loose]
     assert (v[:, 2] < 0).all()  # they fall
     assert stats.solver.substeps == 1
     sim.reset()
@@ -91,7 +89,7 @@ def test_labels_spread_in_lanes_are_the_one_thread_labels(sim, lanes):
     from surgical_cut.meshless.pieces import Pieces
 
     sim.reset()
-    m = sim.model
+    m = sim.body.model
     free = np.flatnonzero(m.fixed.numpy() == 0)
     cut_loose(m, free[[0, 7, 40]])
     one, several = Pieces(m, lanes=1), Pieces(m, lanes=lanes)
@@ -104,4 +102,4 @@ def test_lanes_of_the_labelling_must_be_at_least_one(sim):
     from surgical_cut.meshless.pieces import Pieces
 
     with pytest.raises(ValueError, match="lanes must be at least 1"):
-        Pieces(sim.model, lanes=0)
+        Pieces(sim.body.model, lanes=0)

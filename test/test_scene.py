@@ -194,5 +194,5 @@ def test_implicit_scene_runs_the_implicit_solver_one_step_a_frame(scene_dict):
     d["solver"] = {"integrator": "implicit"}
     sim = Simulation(load_scene(d), device="cpu")
     stats = sim.step(1 / 60)
-    assert isinstance(sim.solver, ImplicitSolver)
+    assert isinstance(sim.body.solver, ImplicitSolver)
     assert stats.solver.substeps == 1 and stats.solver.iterations > 0

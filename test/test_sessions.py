@@ -235,7 +235,7 @@ def test_a_signal_leaves_a_complete_bag_with_every_message_received(
 def test_1khz_stream_for_10_s_is_taken_whole_and_answered(
         rclpy_context, ros_env, processes, spin_until, coarse_scene):
     """Every pose of a 1 kHz stream is taken and answered by a wrench with its stamp. (The
-    lag from pose to wrench is a speed, measured in ``bench/latency.py``, not here.)"""
+    lag from pose to wrench is a speed, measured in ``bench/speed/latency.py``, not here.)"""
     node = processes("surgical_cut.ros.node", {"device": "cpu", "scene": coarse_scene,
                                                "diagnostics_period": 0.5}, env=ros_env)
     checker = Checker(rclpy_context, spin_until)

@@ -7,7 +7,8 @@ import pytest
 import trimesh
 
 from surgical_cut import Simulation, default_scene_path, load_scene
-from surgical_cut.simulation import STAGES, resolve_device
+from surgical_cut.devices import resolve_device
+from surgical_cut.simulation import STAGES
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +78,7 @@ def test_surface_is_the_closed_rest_shape(sim):
     mesh = trimesh.Trimesh(v, t, process=False)
     assert mesh.is_watertight and mesh.volume > 0
     lo, hi = sim.scene.bounds
-    rest = sim.body.rest_surface.vertices
+    rest = sim.cut_surface.cubes.rest_surface.vertices
     assert (rest >= lo - 1e-7).all() and (rest <= hi + 1e-7).all()
 
 
@@ -122,6 +123,25 @@ def test_cut_changes_the_surface_and_reset_undoes_it(sim):
     assert len(sim.surface()[1]) == before
 
 
+def test_status_counts_what_the_body_and_the_surface_hold(sim):
+    from surgical_cut.cutting import plane_triangles
+
+    sim.reset()
+    status = sim.status()
+    assert (status.device, status.integrator) == ("cpu", sim.scene.integrator)
+    assert status.phyxels == sim.phyxel_count and status.bonds_severed == 0
+    assert status.pieces == 1 and status.frame == 0 and status.kernels_s >= 0.0
+    sim.cut(plane_triangles([0.0, 0.0, 0.0], [1.0, 0.2, 0.1], 0.1))  # through the middle
+    sim.push_tool_pose(0.0, [0.0, 0.0, 0.1], [0.0, 0.0, 0.0, 1.0])
+    status = sim.status()
+    assert status.triangles == len(sim.surface()[1]) and status.bonds_severed > 0
+    assert status.pieces == 2 and status.queued_poses == 1
+    assert status.substep_s == sim.body.solver.stable_dt
+    sim.step(1 / 60)
+    assert sim.status().queued_poses == 0 and sim.status().frame == 1
+    sim.reset()
+
+
 @pytest.mark.parametrize("bad", [np.zeros((3, 3)), np.zeros((2, 4, 3))])
 def test_cut_refuses_badly_shaped_triangles(sim, bad):
     with pytest.raises(ValueError, match=r"\(K, 3, 3\)"):
@@ -140,7 +160,7 @@ def test_reset_returns_to_time_zero_and_drops_the_queue(sim):
 
 def test_default_scene_sags_under_gravity_and_the_surface_follows(sim):
     sim.reset()
-    rest = sim.body.rest_surface.vertices
+    rest = sim.cut_surface.cubes.rest_surface.vertices
     for _ in range(20):
         stats = sim.step(1 / 60)
     assert stats.solver.substeps > 0 and stats.solver.time_scale == 1.0
@@ -165,7 +185,7 @@ def test_tool_pressed_on_the_top_dents_it_and_feels_the_push(sim):
                 sim.push_tool_pose(k / 60, [0.0, 0.0, top + 0.0024 - 0.0002 * k], [0, 0, 0, 1])
             stats = sim.step(1 / 60)
         v, _ = sim.surface()
-        rest = sim.body.rest_surface.vertices
+        rest = sim.cut_surface.cubes.rest_surface.vertices
         under = (np.abs(rest[:, 1]) < 0.003) & (np.abs(rest[:, 0]) < 0.003) & (
             rest[:, 2] > top - 1e-6)
         return stats, (v[under, 2] - rest[under, 2]).mean()
@@ -191,7 +211,7 @@ def test_a_tool_whose_tip_is_in_the_tissue_pushes_nothing(sim):
         sim.push_tool_pose(k / 60, [0.0, 0.0, top - 0.006 - 0.0001 * k], [0, 0, 0, 1])
         stats = sim.step(1 / 60)
     assert stats.solver.contacts == 0
-    assert sim._control.radius > 0 and sim._control.tool.numpy()[6, 0] == 0.0
+    assert sim.control.radius > 0 and sim.control.tool.numpy()[6, 0] == 0.0
     force, _ = sim.contact_wrench()
     assert not force.any()
 
@@ -217,11 +237,11 @@ def test_incision_leaves_a_slit_with_two_walls_of_their_own(sim):
     left, right = tri[walls][normal_x < -0.9], tri[walls][normal_x > 0.9]
     assert len(left) > 50 and len(right) > 50  # both walls of the slit, facing apart
     # each wall has its own vertices, but where the cut ends inside (the slit's floor)
-    rest = sim.body.rest_surface.vertices
+    rest = sim.cut_surface.cubes.rest_surface.vertices
     shared = np.intersect1d(left, right)
     floor = rest[np.union1d(left, right), 2].min() + 2 * sim.scene.resolution.grid_cell
     assert (rest[shared, 2] < floor).all() and len(shared) < 0.2 * len(np.unique(left))
-    assert sim.occlusion.severed > 0  # and the bonds across it are gone
+    assert sim.body.occlusion.severed > 0  # and the bonds across it are gone
 
 
 def test_a_body_at_rest_sleeps_and_a_moving_tool_wakes_it():
@@ -272,20 +292,20 @@ def test_circle_cuts_out_a_cylinder_that_falls_free(either_sim):
         t += 1 / 60
     # the last bonds tear under the hanging cylinder's weight: a few phyxels of the bridge
     # invert and a frame or two clamp their speed, no more
-    assert clamped <= 3 and np.isfinite(sim.substepper.state.x.numpy()).all()
+    assert clamped <= 3 and np.isfinite(sim.body.state.x.numpy()).all()
     mesh = trimesh.Trimesh(*sim.surface(), process=False)
     sizes = sorted(len(piece.faces) for piece in mesh.split(only_watertight=False))
     assert mesh.is_watertight and sizes[-2] > 5000  # the block and the cylinder, apart
-    rest = sim.model.rest.numpy()
-    drop = (sim.substepper.state.x.numpy() - rest)[:, 2]
+    rest = sim.body.model.rest.numpy()
+    drop = (sim.body.state.x.numpy() - rest)[:, 2]
     inner = np.hypot(rest[:, 0], rest[:, 1]) < 0.009
     outer = np.hypot(rest[:, 0], rest[:, 1]) > 0.016
     assert drop[inner].mean() < -0.02 and drop[outer].mean() > -0.004  # [m] it falls, alone
-    assert sim.solver.pieces.stats.pieces >= 2
+    assert sim.body.pieces.stats.pieces >= 2
 
 
 def test_the_surface_coupling_updated_cut_by_cut_equals_one_built_at_once(sim):
-    from surgical_cut.meshless import NodeCoupling
+    from surgical_cut.cut_surface import NodeCoupling
     from surgical_cut.trajectories import make_trajectory
 
     sim.reset()
@@ -295,14 +315,15 @@ def test_the_surface_coupling_updated_cut_by_cut_equals_one_built_at_once(sim):
         for s in np.arange(t, t + 1 / 60, 1 / 1000):
             p, q = traj.pose(s)
             sim.push_tool_pose(s, p[0], q[0])
-        before = sim._coupling
+        before = sim.cut_surface.coupling
         sim.step(1 / 60)
-        updates += before is not None and sim._coupling is not before
+        updates += before is not None and sim.cut_surface.coupling is not before
         t += 1 / 60
-    assert updates > 5 and len(sim._cuts) > 5
-    got = sim._coupling
-    want = NodeCoupling(sim.model, sim.body.node_positions(), sim._all_cuts(),
-                        sim.body.node_keys())
+    assert updates > 5 and sim.cut_surface.cut_count > 5
+    got = sim.cut_surface.coupling
+    cubes = sim.cut_surface.cubes
+    want = NodeCoupling(sim.body.model, cubes.node_positions(), sim.cut_surface.all_cuts(),
+                        cubes.node_keys())
     assert np.array_equal(got.keys, want.keys)
     assert np.array_equal(got.offsets.numpy(), want.offsets.numpy())
     assert np.array_equal(got.phyxels.numpy(), want.phyxels.numpy())
@@ -318,8 +339,8 @@ def test_pieces_are_relabelled_only_in_frames_that_sever_a_bond(sim, monkeypatch
 
     sim.reset()
     labelled = []
-    update = sim.solver.pieces.update
-    monkeypatch.setattr(sim.solver.pieces, "update", lambda: labelled.append(1) or update())
+    update = sim.body.pieces.update
+    monkeypatch.setattr(sim.body.pieces, "update", lambda: labelled.append(1) or update())
     traj = make_trajectory("incision", sim.scene.bounds, speed=0.05)
     t, frames = 0.0, []
     while t < 0.6 * traj.duration:
@@ -331,7 +352,7 @@ def test_pieces_are_relabelled_only_in_frames_that_sever_a_bond(sim, monkeypatch
         t += 1 / 60
         if stats.occlusion is not None and stats.occlusion.rows:
             frames.append((stats.occlusion.newly_severed, len(labelled) - before))
-            assert stats.pieces == sim.solver.pieces.stats
+            assert stats.pieces == sim.body.pieces.stats
     severing = [n for severed, n in frames if severed]
     weakening = [n for severed, n in frames if not severed]
     assert severing and weakening

@@ -281,9 +281,9 @@ def test_incremental_update_equals_a_full_extraction():
         np.testing.assert_array_equal(getattr(ours, name), getattr(full, name), err_msg=name)
     # the same nodes in use; ours keep their places (the new appended, the unused kept)
     used = ours.node_uses > 0
-    assert len(ours.nodes) > len(body._initial_surface.nodes)
-    np.testing.assert_array_equal(ours.nodes[:len(body._initial_surface.nodes)],
-                                  body._initial_surface.nodes)
+    assert len(ours.nodes) > len(body.initial_surface.nodes)
+    np.testing.assert_array_equal(ours.nodes[:len(body.initial_surface.nodes)],
+                                  body.initial_surface.nodes)
     order = np.argsort(ours.nodes[used])
     np.testing.assert_array_equal(ours.nodes[used][order], full.nodes)
     np.testing.assert_array_equal(ours.node_uses[used][order], full.node_uses)

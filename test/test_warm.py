@@ -36,7 +36,7 @@ def test_a_session_loads_no_kernel_that_the_simulation_did_not_load_when_made(in
             p, q = traj.pose(s)
             sim.push_tool_pose(s, p[0], q[0])
         sim.step(1 / 60)
-    assert sim.solver.pieces.stats.pieces >= 2  # the cylinder came loose
+    assert sim.body.pieces.stats.pieces >= 2  # the cylinder came loose
     assert _loaded_variants() == loaded
 
 

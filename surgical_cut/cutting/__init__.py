@@ -1,4 +1,5 @@
-"""Cut surfaces: generated cut triangles for scripts, and (later) the blade's sweep."""
+"""Cut surfaces as triangles: generated ones for scripts, and the blade's sweep between
+tool poses."""
 
 from .primitives import cylinder_triangles, plane_triangles
 from .sweep import blade_sweep

@@ -13,29 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["blade_sweep", "blade_stations", "strip_triangles", "quat_to_matrix"]
+from ..quaternions import quat_to_matrix, slerp
 
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4), xyzw."""
-    x, y, z, w = np.moveaxis(np.asarray(q, np.float64), -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def _slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
-    dot = float(q0 @ q1)
-    if dot < 0:  # the shorter way round
-        q1, dot = -q1, -dot
-    if dot > 0.9995:
-        q = q0 + s[:, None] * (q1 - q0)
-    else:
-        theta = np.arccos(dot)
-        q = (np.sin((1 - s) * theta)[:, None] * q0 + np.sin(s * theta)[:, None] * q1) / np.sin(theta)
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+__all__ = ["blade_sweep", "blade_stations", "strip_triangles"]
 
 
 def _spaced(seg: np.ndarray, max_step: float) -> np.ndarray:
@@ -85,7 +65,7 @@ def blade_stations(positions: np.ndarray, quats: np.ndarray, blade_start, blade_
         s = np.linspace(0.0, 1.0, steps[k] + 1)[1:]
         p = positions[k] + s[:, None] * (positions[k + 1] - positions[k])
         stations.append(p[:, None] + np.einsum(
-            "sij,ej->sei", quat_to_matrix(_slerp(quats[k], quats[k + 1], s)), ends))
+            "sij,ej->sei", quat_to_matrix(slerp(quats[k], quats[k + 1], s)), ends))
     seg = np.concatenate(stations)
     t = np.linspace(0.0, 1.0, strips + 1)[None, :, None]
     return seg[:, :1] + t * (seg[:, 1:] - seg[:, :1])

@@ -1,10 +1,11 @@
-"""Meshless elastic body (Müller et al. 2004 MLS phyxels) on Warp: Model / State / Solver."""
+"""Meshless elastic body (Müller et al. 2004 MLS phyxels) on Warp: Model / State / Solver,
+and the ``ElasticBody`` that owns them."""
 
-from .coupling import NodeCoupling
+from .body import ElasticBody
 from .implicit import ImplicitSolver
 from .model import Model, State
 from .sampling import PhyxelSamples, sample_phyxels
 from .solver import Control, Solver, Substepper, SubstepStats
 
-__all__ = ["Model", "State", "Solver", "ImplicitSolver", "Control", "Substepper", "SubstepStats",
-           "NodeCoupling", "PhyxelSamples", "sample_phyxels"]
+__all__ = ["ElasticBody", "Model", "State", "Solver", "ImplicitSolver", "Control", "Substepper",
+           "SubstepStats", "PhyxelSamples", "sample_phyxels"]

@@ -25,15 +25,13 @@ The preconditioner is two-level and additive: block-Jacobi (the inverses of A's 
 P A_c^-1 P^T r, P the rigid translations of aggregates, cubes of ``COARSE_SIDES`` phyxel
 spacings (the fixed phyxels left out), and A_c = P^T A P, probed from A at the first step of
 each step length (a product with A per colour of aggregates and axis) and kept
-(``bench/cg_preconditioners.py``: an operator of the first frame does as well as a fresh one
-after 85 frames of cutting). Jacobi resolves the stiff, local modes and leaves
-the slow, global ones, which the coarse space takes: in the frames after the blade crosses
-a row of phyxels, Jacobi alone took 87 iterations at the p95 of the default scene, 49 with
-the coarse space, 43 since the Jacobi part is made of blocks. (It was an isotropic estimate
-of the diagonal, modulus sum |d|^2. Side by side on the CPU, the blocks took the 100k
-block's first 15 cutting frames, cubes of 5, from a median of 47 iterations to 40, and
-along the default scene's incision left each step nearer its system's solution: 1.4 um
-of position a median frame, 2.1 um before.)
+(``bench/convergence/cg_preconditioners.py``: an operator of the first frame does as well
+as a fresh one after 85 frames of cutting). Jacobi resolves the stiff, local modes and
+leaves the slow, global ones, which the coarse space takes: in the frames after the blade
+crosses a row of phyxels, where CG works hardest, the coarse space about halves the
+iterations of Jacobi alone. The Jacobi part inverts A's exact diagonal blocks rather than an
+isotropic estimate of its diagonal (such as modulus sum |d|^2): the blocks take CG to
+its tolerance in fewer iterations and leave each step nearer its system's solution.
 Bodies of fewer than ``COARSE_MIN`` or more than ``COARSE_MAX`` aggregates (about 50k
 phyxels on a CPU, 225k on a GPU) use Jacobi alone.
 """
@@ -66,16 +64,15 @@ IMPLICIT_STEP = 1.0 / 60.0
 CG_TOLERANCE = 1e-3
 #: or this fraction of the gravity step's (M g dt, in the same norm), whichever is larger
 #: (the floor is what stops every solve of the default scene, cutting or not): near rest a
-#: looser floor lets errors pile up into a slow sway of the body. Over 300 frames of the
-#: default block at rest its lowest point swayed 36 um at 1e-3, 3.5 um at 3e-4, 7 um at
-#: 1e-4 and 0.5 um at 1e-5 (of a 180 um sag); while the blade cuts, 3e-4 takes a median of
-#: 16-18 iterations a frame where 1e-4 takes 30...
+#: looser floor lets errors pile up into a slow sway of the body (at 1e-3 the default block
+#: at rest sways by a fifth of its sag), and 1e-4 nearly doubles the iterations of a
+#: cutting frame without keeping the body any stiller...
 CG_FLOOR = 3e-4
 #: ...or after this many iterations: a guard that a frame should not reach. Jacobi-
 #: preconditioned CG resolves the stiff, fast modes first and the slow ones last, so a
 #: solve cut short holds the body's slow bending back and it sways instead of settling
-#: (seen with a cap of 100: the cantilever's tip swung between 1.8 and 3.5 mm about its
-#: 2.3 mm sag). The count grows with the step times the highest frequency.
+#: (a cap of 100 leaves the cantilever's tip swinging about its sag by over half of it).
+#: The count grows with the step times the highest frequency.
 CG_ITERATIONS = 1000
 #: No phyxel moves faster than this [m/s] (beyond: clamped, counted): a guard against a
 #: runaway, not a stability limit (backward Euler has none). Tissue under a surgeon's tool
@@ -90,26 +87,20 @@ CONTACT_MARGIN_SPACINGS = 0.25
 CHECK_EVERY = 4
 #: Phyxel spacings along each side of a coarse aggregate: the first of these that makes
 #: no more than ``COARSE_MAX`` aggregates. Cubes of 3 do best where they are few enough;
-#: cubes of 5 nearly as well with a fifth as many aggregates. Counted on the CPU, the 100k
-#: block's first 15 cutting frames took a median of 47 and 39 iterations with cubes of 5
-#: (the cubes' grid from the body's corner, and shifted half a cube off the incision's
-#: plane), 42 and 41 with cubes of 4 (twice as many), 70 with Jacobi alone; the 29k
-#: block's first 20 took 38 and 35.5 with cubes of 5, 33.5 with cubes of 3, 49 with
-#: Jacobi. Where the cubes' faces fall against the cut matters as much as their size.
-#: (400 aggregates of about 6^3 took the 100k block to 132 iterations on an H100, under an
-#: older stopping rule that counted the coarse part of r.z.)
+#: cubes of 5 nearly as well with a fifth as many aggregates, both well under Jacobi's
+#: iterations along an incision. Cubes of 4 are not worth twice the aggregates of 5's:
+#: where the cubes' faces fall against the cut matters as much as their size.
 COARSE_SIDES = (3, 5)
 #: More aggregates than this, by device, and Jacobi works alone: the coarse inverse is
-#: dense, (3 A)^2 floats read once an iteration: 24.5 MB for the 100k block's 825 cubes of
-#: 5, 117 MB at 1800 (a GPU's limit, not a measured one: an H100 read the 108 MB of that
-#: block's 1,729 cubes of 4 in 64 us an iteration, code at eb5adad). A CPU's one thread
-#: takes ms: there the 29k block's 280 cubes of 5 took 0.63 and 0.67 s a cutting frame
-#: where Jacobi took 0.73 and 0.77 (its first 20, side by side, twice), and its 585 cubes
-#: of 4 had taken 1.27 s against Jacobi's 1.13.
+#: dense, (3 A)^2 floats read once an iteration (117 MB at 1800). The GPU's limit bounds
+#: that memory, not time: a GPU reads it in a small part of an iteration. A CPU's one
+#: thread takes milliseconds over it, and there the coarse space pays for itself only up
+#: to a few hundred aggregates (the 29k block's cutting frames are faster than Jacobi's
+#: with its 280 cubes of 5, slower with its 585 cubes of 4).
 COARSE_MAX = {"cpu": 400, "cuda": 1800}
 #: Fewer aggregates than this and Jacobi works alone: a coarse space of a few translations
-#: holds no smooth mode the clamped body has (a 60-phyxel block's 2 aggregates made CG
-#: stop 15 % sooner and 1.6x less accurate at the default tolerance).
+#: holds no smooth mode the clamped body has (a 60-phyxel block's 2 aggregates make CG
+#: stop sooner and less accurate at the default tolerance).
 COARSE_MIN = 8
 #: Threads a phyxel in the gather of A x (``apply_implicit_matrix``), by device: a GPU's
 #: threads are few at 100k phyxels, and a phyxel's 32 reverse slots are a long chain of
@@ -321,6 +312,78 @@ class ImplicitSolver(Solver):
         out)."""
         self._apply_matrix(x, self._ap)
         return self._product_on_host()
+
+    # -- documented test hooks: the pieces of a step, for tests and benches ------------------
+
+    def linearise(self, state: State, dt: float) -> None:
+        """Sets up A = M (1 + c dt) + dt^2 K for a step of ``dt`` [s], K the tangent at
+        ``state``'s positions and plastic strain, as ``step`` does before CG; the coarse
+        operator is left as it is (``probe_coarse``). Documented test hook."""
+        self._dt = float(dt)
+        self._tangents(state.x, state.plastic)
+
+    def probe_coarse(self) -> None:
+        """Probes A_c = P^T A P of the matrix set up last (``linearise`` or a step) and
+        inverts it, as ``step`` does at a new step length. Documented test hook: it needs
+        a coarse space (``coarse_size`` > 0)."""
+        self._probe_coarse()
+
+    def apply_matrix(self, x: wp.array) -> tuple[wp.array, float]:
+        """A x [N s] (N,) vec3 on the device for velocities ``x`` [m/s] (N,) vec3, A the
+        matrix set up last (``linearise`` or a step), and x.A x [J] (float64, summed by
+        blocks as CG sums p.A p). The product is the solver's own buffer, overwritten by
+        the next product. Documented test hook (it overwrites CG's work vectors)."""
+        self._scalars.zero_()
+        self._apply_matrix(x, self._ap, CG_PAP)
+        product = self._summed(self._ap)[:self.model.count]
+        return product, float(self._scalars.numpy()[CG_PAP])
+
+    def coarse_solve(self, r: wp.array) -> tuple[np.ndarray, np.ndarray]:
+        """P^T r and A_c^-1 P^T r (the coarse correction before it is prolonged) for a
+        residual ``r`` [N s] (N,) vec3 on the device, on the host: (4 ceil(C / 4),) float32,
+        C = ``coarse_size``, zero past C (``apply_coarse_inverse`` reads it in fours), and
+        (C,) float32 [m/s]. Documented test hook."""
+        self._coarse_solve(r)
+        return self._coarse_r.numpy().copy(), self._coarse_z.numpy().copy()
+
+    @property
+    def aggregates(self) -> np.ndarray:
+        """The coarse aggregate of each phyxel (N,) int32, -1 for phyxels fixed when the
+        aggregates were made (a copy). Documented test hook."""
+        return self._aggregate.numpy().copy()
+
+    @property
+    def aggregate_colours(self) -> np.ndarray:
+        """The probe colour (``probe_colours``) of each aggregate (C / 3,) int32 (a copy;
+        empty without a coarse space). Documented test hook."""
+        return self._colour.numpy()[:self._coarse_size // 3].copy()
+
+    @property
+    def coarse_inverse(self) -> np.ndarray:
+        """A_c^-1 [1/kg] as ``probe_coarse`` left it, its rows padded with zeros to a
+        multiple of 4 columns (``apply_coarse_inverse`` reads them in fours), (C, 4
+        ceil(C / 4)) float32 (a copy). Documented test hook."""
+        inverse = self._coarse_inverse.numpy()
+        return inverse.reshape(len(inverse), -1).copy()
+
+    @property
+    def coarse_step(self) -> float | None:
+        """The step length [s] that A_c was last probed for (None: not yet). Documented
+        test hook."""
+        return self._coarse_dt
+
+    @property
+    def block_inverse(self) -> np.ndarray:
+        """The block-Jacobi preconditioner of the last step, the inverses [1/kg] of A's
+        3 x 3 diagonal blocks (identity for fixed phyxels), (N, 3, 3) float32 (a copy).
+        Documented test hook."""
+        return self._inverse.numpy()[:self.model.count].copy()
+
+    @property
+    def velocity_change(self) -> np.ndarray:
+        """dv [m/s] (N, 3) float32 of the last step, CG's solution (a copy). Documented
+        test hook."""
+        return self._dv.numpy()[:self.model.count].copy()
 
     def _product_on_host(self) -> np.ndarray:
         """The product in ``_ap``'s lanes, summed, on the host (N, 3) float64."""

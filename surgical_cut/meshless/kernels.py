@@ -160,7 +160,7 @@ def fill_neighbours(grid: wp.uint64, points: wp.array(dtype=wp.vec3),
 
 
 # float64: the fit must reproduce linear fields to float32 round-off, which a float32
-# factorisation of the 9 x 9 moment matrix does not (errors of 1e-4 were seen).
+# factorisation of the 9 x 9 moment matrix does not (its errors reach 1e-4).
 mat99 = wp.types.matrix(shape=(9, 9), dtype=wp.float64)
 vec9 = wp.types.vector(length=9, dtype=wp.float64)
 mat93 = wp.types.matrix(shape=(9, 3), dtype=wp.float64)
@@ -538,47 +538,6 @@ def compute_strain_energy(rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.ve
 
 
 @wp.kernel
-def interpolate_node_displacements(node_rest: wp.array(dtype=wp.vec3),
-                                   rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3),
-                                   gradients: wp.array(dtype=wp.mat33),
-                                   offsets: wp.array(dtype=wp.int32),
-                                   phyxels: wp.array(dtype=wp.int32),
-                                   weights: wp.array(dtype=float),
-                                   node_u: wp.array(dtype=wp.vec3),
-                                   node_grad: wp.array(dtype=wp.mat33)):
-    """Eq. 5: u_n = sum_i w_ni (u_i + D_i (x_n - x_i)) / sum_i w_ni [m], and the same mean of
-    D_i as the node's gradient; zero for a node that sees no phyxel."""
-    n = wp.tid()
-    xn = node_rest[n]
-    su = wp.vec3(0.0)
-    sg = wp.mat33(0.0)
-    sw = float(0.0)
-    for k in range(offsets[n], offsets[n + 1]):
-        i = phyxels[k]
-        w = weights[k]
-        g = gradients[i]
-        su += w * (x[i] - rest[i] + g * (xn - rest[i]))
-        sg += w * g
-        sw += w
-    if sw > 0.0:
-        node_u[n] = su / sw
-        node_grad[n] = sg / sw
-    else:
-        node_u[n] = wp.vec3(0.0)
-        node_grad[n] = wp.mat33(0.0)
-
-
-@wp.kernel
-def compute_node_weights(node_rest: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec3),
-                         radii: wp.array(dtype=float), offsets: wp.array(dtype=wp.int32),
-                         phyxels: wp.array(dtype=wp.int32), weights: wp.array(dtype=float)):
-    """Kernel weight of each node-phyxel pair, before visibility scales it [-]."""
-    n = wp.tid()
-    for k in range(offsets[n], offsets[n + 1]):
-        weights[k] = compute_kernel_weight(wp.length(rest[phyxels[k]] - node_rest[n]), radii[n])
-
-
-@wp.kernel
 def compute_row_spread(base: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32),
                        stride: int, d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
                        volume: wp.array(dtype=float), spread: wp.array(dtype=float)):
@@ -617,8 +576,8 @@ def compute_stiffness_bound(d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp
 @wp.kernel
 def compute_max_speed(v: wp.array(dtype=wp.vec3), count: int, fastest: wp.array(dtype=float)):
     """The largest phyxel speed [m/s] into ``fastest[0]`` (zeroed by the caller): one atomic
-    a block, of its largest (an atomic a phyxel on one address took 113 us at 100k phyxels
-    on an H100). Launched over whole blocks, as ``accumulate_in_block``."""
+    a block, of its largest (an atomic a phyxel, all on one address, would serialise every
+    phyxel). Launched over whole blocks, as ``accumulate_in_block``."""
     j = wp.tid()
     speed = float(0.0)
     if j < count:
@@ -915,11 +874,10 @@ def compute_implicit_block_inverse(rest: wp.array(dtype=wp.vec3), mass: wp.array
     stiffness ``apply_phyxel_stiffness`` applies [N/m]: phyxel j's own row (its coefficient
     -d_sum) and every row listing it (``compute_block_stiffness``), and the stabilisation's
     ks vol_i sum_k c_ik (dp_k - dD_i x_ik)^2 of a unit dp_j (isotropic); identity for fixed
-    phyxels. (The isotropic estimate it replaced, modulus sum vol |d|^2, put A's diagonal
-    at 1.1 to 4.7 times its entries, 5th to 95th percentile, on a 10k block's cutting
-    system; with cubes of 5 there, block-Jacobi took CG to the estimate's error in a fifth
-    fewer iterations: 42 against 55 to 1 % of the solution's energy norm, 57 against 71 to
-    0.3 %.)"""
+    phyxels. (Exact blocks, not an isotropic estimate such as modulus sum vol |d|^2: on a
+    cutting system such an estimate is off A's diagonal by up to several times its
+    entries, and the exact blocks take CG to the same error in a fifth fewer
+    iterations.)"""
     j = wp.tid()
     if fixed[j] != 0:
         inverse[j] = wp.identity(n=3, dtype=float)

@@ -42,7 +42,8 @@ FULL_NEIGHBOURS = 6.0
 def hash_grid(count: int, device: str) -> wp.HashGrid:
     """A hash grid for ``count`` points: about one cell per point, a power of two a side
     (8 to 128). A build clears every cell, so a grid far larger than its points costs more
-    to build than to query (128^3 cells: 0.8 ms a build for 750 points on a CPU, 16^3: 0.1)."""
+    to build than to query (128^3 cells for a few hundred points: several times a 16^3
+    grid's build)."""
     side = int(np.clip(2 ** np.ceil(np.log2(max(count, 1) ** (1 / 3))), 8, 128))
     return wp.HashGrid(side, side, side, device=device)
 
@@ -129,13 +130,13 @@ class Model:
     Arrays (device): ``rest`` [m] (N,) vec3, ``mass`` [kg], ``volume`` [m^3], the
     ``elastic_volume`` [m^3] its energy is integrated over (less than ``volume`` where cuts
     left a phyxel few bonds, or a fit stiffer than most of the uncut body's and than its own
-    uncut one: ``stiffness`` and ``stiffness_cap``, see ``compute_mls_matrices``) and ``radii`` (support h_i) [m] (N,)
-    float, ``fixed`` (N,) int32. Neighbour rows in sliced layout (``kernels.py``):
-    ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``; per edge slot (S,)
-    ``neighbours`` and ``slot_owner`` (the phyxel whose row it is) int32, ``pair_weights``
-    float (1 = fully visible), ``d`` vec3 [1/m] and stabilisation weights ``c`` [1/m^2],
-    with ``d_sum`` (N,) vec3 and the rest moments
-    ``c_moment`` (N,) mat33 and ``c_sum`` (N,) vec3 of ``c``. Reverse rows (the
+    uncut one: ``stiffness`` and ``stiffness_cap``, see ``compute_mls_matrices``) and
+    ``radii`` (support h_i) [m] (N,) float, ``fixed`` (N,) int32. Neighbour rows in sliced
+    layout (``kernels.py``): ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``; per
+    edge slot (S,) ``neighbours`` and ``slot_owner`` (the phyxel whose row it is) int32,
+    ``pair_weights`` float (1 = fully visible), ``d`` vec3 [1/m] and stabilisation weights
+    ``c`` [1/m^2], with ``d_sum`` (N,) vec3 and the rest moments ``c_moment`` (N,) mat33
+    and ``c_sum`` (N,) vec3 of ``c``. Reverse rows (the
     edge slots of the rows that list each phyxel) ``rev_base``, ``rev_degree`` (N,) and
     ``rev_edge`` in the same layout, with each slot's ``rev_owner`` (the row's phyxel) and
     copies ``rev_d``, ``rev_c`` of its edge's d and c (the implicit solver's stiffness

@@ -48,8 +48,8 @@ class PieceStats:
 
 #: Threads a phyxel in ``spread_piece_labels``, by device: as in the gather of A x
 #: (``implicit.PRODUCT_LANES``), a GPU's threads are few at 100k phyxels and a row's 30
-#: bonds a long chain of reads for one (a round took 85 us on an H100, 8 rounds a labelling,
-#: code at cc169a9); a CPU runs one thread anyway.
+#: bonds a long chain of reads for one, over the several rounds of a labelling; a CPU runs
+#: one thread anyway.
 LABEL_LANES = {"cpu": 1, "cuda": 4}
 
 
@@ -196,6 +196,10 @@ class Pieces:
         self._fixed = model.fixed.numpy().copy()  # the scene's clamps, before any parking
         self._free: list[np.ndarray] = []  # phyxels of each free piece not parked yet
         self.parked = 0
+        #: how many times the pieces have been classified from a read-back of every label
+        #: (``update`` at its first labelling or a new piece count, ``park``); 0 after
+        #: ``reset``
+        self.classifications = 0
 
     def reset(self) -> None:
         """One piece again, nothing rigid or parked."""
@@ -206,6 +210,7 @@ class Pieces:
         self._free, self.parked = [], 0
         self.stats = PieceStats(pieces=1 if self.model.count else 0)
         self._labelled = False
+        self.classifications = 0
 
     def update(self) -> PieceStats:
         """Labels the pieces of the current bonds and picks the rigid ones. Between two
@@ -239,6 +244,7 @@ class Pieces:
 
     def _classify(self) -> PieceStats:
         """The pieces of the spread labels: sizes, which are held, which move rigidly."""
+        self.classifications += 1
         m = self.model
         labels = self.labels.numpy()
         roots, inverse, sizes = np.unique(labels, return_inverse=True, return_counts=True)

@@ -15,8 +15,8 @@ wp.set_module_options({"enable_backward": False})
 
 #: Phyxels within this many spacings of a point (deformed) map it back (a wider mean mixes
 #: the two sides of a cut: at 2.5 spacings, the blade finishing the ``circle`` beside the
-#: bridge that still holds the sagging cylinder was mapped into the cylinder, which had
-#: swung 8-15 mm down about the bridge, and left the bridge's bottom millimetre uncut)...
+#: bridge that still holds the sagging cylinder maps into the cylinder, which has swung
+#: well down about the bridge, and leaves the bridge's bottom uncut)...
 REACH_SPACINGS = 1.5
 #: ...weighted by inverse square distance softened by this many spacings.
 SOFT_SPACINGS = 0.5

@@ -9,7 +9,6 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from ..meshless.model import Model
 from .kernels import DISK_RADIUS, cast_disk_rays, find_touched_pairs, weigh_touched_pairs
 
 __all__ = ["OcclusionDisks", "OcclusionStats", "disk_samples", "cut_mesh", "obscured_samples",
@@ -75,13 +74,15 @@ class OcclusionDisks:
     """Per-pair occlusion masks of one model, made only for pairs a cut has touched.
 
     Args:
-        model: the phyxels; its ``pair_weights`` are what ``update`` scales.
+        model: the phyxels (a ``meshless.Model``: the disks read its rest positions and
+            neighbour rows, and ``update`` scales its ``pair_weights``; the elastic body that
+            owns both makes them). Not imported here, so that occlusion depends on no body.
         samples: s, samples per side of a disk (``n`` of them fall inside it), 1 to 32.
             ``samples = 1`` is plain visibility: one sample at the midpoint, its two rays the
             pair's segment (a pair is dropped once a cut crosses it).
     """
 
-    def __init__(self, model: Model, samples: int = 16):
+    def __init__(self, model, samples: int = 16):
         if not 1 <= int(samples) <= MAX_SAMPLES:
             raise ValueError(f"occlusion samples per side must be in [1, {MAX_SAMPLES}], "
                              f"got {samples!r}")

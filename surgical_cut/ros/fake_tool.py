@@ -1,12 +1,14 @@
-"""surgical_cut_fake_tool: publishes a scripted tool trajectory as PoseStamped, like a haptic device.
+"""surgical_cut_fake_tool: publishes a scripted tool trajectory as PoseStamped, as a haptic
+device does.
 
 Parameters (all ``--ros-args -p name:=value``): ``trajectory`` (incision, circle, random),
 ``rate`` [Hz] (default 1000), ``speed`` [m/s] (0.02), ``depth`` [m] (0.010), ``seed`` (0),
 ``duration`` [s] (0: the trajectory's own length), ``scene`` (its tissue bounds place the
 path), ``frame_id`` ('tissue'), ``topic`` ('tool/measured_cp'), ``wait_for_subscriber`` [s]
 (10: the trajectory starts once ``subscribers`` (1) subscribers are matched, such as the node
-and a recorder; 0 starts at once, like a real device), ``lead_in`` [s] (1.0: the start pose is held that long first, while the
-subscriber's side of DDS discovery completes, so a scripted test loses no moving poses),
+and a recorder; 0 starts at once, like a real device), ``lead_in`` [s] (1.0: the start pose
+is held that long first, while the subscriber's side of DDS discovery completes, so a
+scripted test loses no moving poses),
 ``ack_topic`` ('tool/servo_cf') and ``linger`` [s] (2.0): after the last pose it stays up
 until the node has answered that pose on ``ack_topic`` (the node's wrench carries the pose's
 stamp), at most ``linger``, so that a best-effort subscriber still takes the last poses

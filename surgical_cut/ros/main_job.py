@@ -67,8 +67,8 @@ def _table(summary: dict) -> str:
 class _Listener:
     """A third process's view of the node over real DDS: the latest tissue/surface Marker and
     the node's latest diagnostic values. The Marker is kept as it came and deserialised only
-    for the picture: as message objects, each of the demo's 2 MB Markers took the shared 2
-    cores for longer than a frame of the node."""
+    for the picture: as message objects, each of the demo's 2 MB Markers would take the
+    shared 2 cores for longer than a frame of the node."""
 
     def __init__(self):
         import rclpy

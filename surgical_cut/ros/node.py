@@ -31,6 +31,7 @@ from visualization_msgs.msg import Marker
 from msg_adapters import (POSE_DECODERS, DiagnosticStatus, LossCounter, PoseValidator,
                           encode_diagnostics, encode_wrench_stamped)
 from surgical_cut import Simulation, default_scene_path, load_scene
+from surgical_cut.devices import DEVICES_HELP
 from surgical_cut.simulation import STAGES
 from surgical_cut.stamp_frames import StampFrames
 from surgical_cut.timing import summarize
@@ -46,7 +47,6 @@ CUT_RGBA = (0.55, 0.10, 0.12, 1.0)  # vertices of cut walls, so RViz shows where
 #: Stages in order: the simulation's, then the output thread's (per surface published), then
 #: the whole frame (the simulation's stages and the frame's own work, not the output's).
 FRAME_STAGES = STAGES + ("encode", "publish", "frame")
-DEVICES_HELP = "'auto' (CUDA when present, else CPU), 'cpu' or 'cuda:N'"
 POSE_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
 FRAME_CLOCKS = ("wall", "stamps")
 #: How often the node looks for complete frames when they run on the poses' stamps [s].
@@ -218,7 +218,7 @@ class SurgicalCutNode(Node):
         self.wrench_pub = self.create_publisher(WrenchStamped, p["wrench_topic"], WRENCH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self._pose_sub = self.create_subscription(POSE_TYPES[self.pose_type], p["pose_topic"],
-                                                  self._on_pose, POSE_QOS, raw=True)
+                                                  self.take_pose, POSE_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.bag = self._open_bag(p) if p["record_bag"] else None
 
@@ -228,7 +228,7 @@ class SurgicalCutNode(Node):
         self.wrench_rate = float(p["wrench_rate"])
         if self.wrench_rate > 0:
             self.create_timer(1.0 / self.wrench_rate, self._publish_latest_wrench)
-        self.create_timer(float(p["diagnostics_period"]), self._publish_diagnostics)
+        self.create_timer(float(p["diagnostics_period"]), self.publish_diagnostics)
         self._last_pose_ns: int | None = None  # stamp of the newest accepted pose
         self._surface_stamp_ns: int | None = None  # ... of those the simulation has taken
         self._last_pose_wall = None  # monotonic time the newest accepted pose came
@@ -256,7 +256,7 @@ class SurgicalCutNode(Node):
             lambda data: self._publish(self.mesh_pub, data), self.frame_id, TISSUE_RGBA,
             CUT_RGBA, lambda exc: self.get_logger().error(f"publishing the surface: {exc!r}"))
         self._window_skipped = 0  # output.skipped at the window's start
-        self._publish_surface()  # the rest shape, for whoever joins before the first frame
+        self.publish_surface()  # the rest shape, for whoever joins before the first frame
 
     # -- parameters --------------------------------------------------------------------------
 
@@ -284,7 +284,7 @@ class SurgicalCutNode(Node):
     def _create_frame_timer(self):
         period = 1.0 / self.frame_rate if self.frame_clock == "wall" else \
             min(STAMPS_POLL_S, 1.0 / self.frame_rate)
-        return self.create_timer(period, self._on_frame)
+        return self.create_timer(period, self.run_frames)
 
     def _open_bag(self, p) -> BagWriter:
         """The node's own session bag: every pose message it received (as it came, rejected
@@ -309,8 +309,11 @@ class SurgicalCutNode(Node):
 
     # -- callbacks ---------------------------------------------------------------------------
 
-    def _on_pose(self, data: bytes, info: dict) -> None:
-        """One pose message as it came (CDR bytes) with its rmw message info."""
+    def take_pose(self, data: bytes, info: dict) -> None:
+        """One pose message as it came (CDR bytes) with its rmw message info
+        (``publication_sequence_number``): what the pose subscription hands the node. It
+        validates, counts and queues the pose, and answers it with a wrench. Tests feed the
+        node through it without DDS."""
         if self.bag is not None:
             self.bag.write(self._pose_sub.topic_name, self.get_clock().now().nanoseconds, data)
         self.lost.receive(info.get("publication_sequence_number"))
@@ -368,7 +371,7 @@ class SurgicalCutNode(Node):
         sub, n = self._pose_sub, 0
         with sub.handle:
             while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                self._on_pose(*taken)
+                self.take_pose(*taken)
                 n += 1
         self.bursts += n >= POSE_QOS.depth
 
@@ -391,7 +394,10 @@ class SurgicalCutNode(Node):
         self.get_logger().warning(f"tool stream stale (no pose for {self.stale_timeout:g} s): "
                                   "the tool is held still")
 
-    def _on_frame(self) -> None:
+    def run_frames(self) -> None:
+        """The frame timer's callback: the poses waiting in the subscription taken, then one
+        frame on the wall clock, or every frame the poses' stamps have completed. Tests
+        drive frames through it without a timer."""
         start = self._stopwatch()
         self._drain_poses()
         self._check_stale()
@@ -425,7 +431,7 @@ class SurgicalCutNode(Node):
             self._cut_totals["cut_edges"] += stats.cut.new_edges
             self._cut_totals["cut_edges_already_cut"] += stats.cut.already_cut
         if stats.surface_changed:
-            self._publish_surface()
+            self.publish_surface()
         timings["frame"] = self._stopwatch() - start
         self.frames += 1
         self._window_frames += 1
@@ -446,7 +452,7 @@ class SurgicalCutNode(Node):
         for encode, publish in self.output.take_timings():
             self._record({"encode": encode, "publish": publish})
 
-    def _publish_surface(self) -> None:
+    def publish_surface(self) -> None:
         """Hands the surface to the output thread, stamped with the newest pose it includes
         (the node's clock before any)."""
         vertices, triangles = self.sim.surface()
@@ -463,37 +469,38 @@ class SurgicalCutNode(Node):
         self._record_output()
         elapsed = max(self._stopwatch() - self._window_start, 1e-9)
         budget_ms = 1e3 / self.frame_rate
+        sim = self.sim.status()
         values = [
-            ("device", self.sim.device),
+            ("device", sim.device),
             ("frame_rate_target_hz", f"{self.frame_rate:g}"),
             ("frame_rate_hz", f"{self._window_frames / elapsed:.1f}"),
             ("pose_rate_hz", f"{self._window_poses / elapsed:.1f}"),
             ("frames_over_budget", str(self._window_missed)),
-            ("phyxels", str(self.sim.phyxel_count)),
-            ("triangles", str(len(self.sim.surface()[1]))),
-            ("nonmanifold_centres", str(self.sim.body.rest_surface.nonmanifold_centres)),
+            ("phyxels", str(sim.phyxels)),
+            ("triangles", str(sim.triangles)),
+            ("nonmanifold_centres", str(sim.nonmanifold_centres)),
             ("poses_accepted", str(self.poses.accepted)),
             ("pose_publishers", str(self._pose_sub.get_publisher_count())),
             ("pose_type", self.pose_type),
             ("frame_clock", self.frame_clock),
             ("stream", self.stream_state),
             ("frames_queued", str(len(self._frames) + self._frames.open)),
-            ("poses_queued", str(self.sim.queued_poses + self._frames.poses)),
+            ("poses_queued", str(sim.queued_poses + self._frames.poses)),
             ("surfaces_queued", str(self.output.queued)),
             ("surfaces_skipped", str(self.output.skipped)),
             ("stale_events", str(self.stale_events)),
             ("poses_lost", str(self.lost.lost)),
             ("startup_s", f"{self.startup_s:.2f}"),
-            ("kernels_s", f"{self.sim.kernels_s:.2f}"),
+            ("kernels_s", f"{sim.kernels_s:.2f}"),
             ("bursts", str(self.bursts)),
             ("wrenches_published", str(self.wrenches)),
-            ("bonds_severed", str(self.sim.occlusion.severed)),
-            ("pieces", str(self.sim.solver.pieces.stats.pieces)),
-            ("rigid_pieces", str(self.sim.solver.pieces.stats.rigid_pieces)),
-            ("parked_pieces", str(self.sim.solver.pieces.stats.parked_pieces)),
-            ("softened_phyxels", str(self.sim.model.softened)),
-            ("integrator", self.sim.scene.integrator),
-            ("substep_ms", f"{1e3 * self.sim.solver.stable_dt:.4f}"),
+            ("bonds_severed", str(sim.bonds_severed)),
+            ("pieces", str(sim.pieces)),
+            ("rigid_pieces", str(sim.rigid_pieces)),
+            ("parked_pieces", str(sim.parked_pieces)),
+            ("softened_phyxels", str(sim.softened_phyxels)),
+            ("integrator", sim.integrator),
+            ("substep_ms", f"{1e3 * sim.substep_s:.4f}"),
         ]
         values += [(k, str(v)) for k, v in self._cut_totals.items()]
         values += [(f"poses_rejected_{reason}", str(n)) for reason, n in
@@ -512,7 +519,7 @@ class SurgicalCutNode(Node):
         if self.stale:
             level, message = 1, f"tool stream stale: tool held; {message}"
         return DiagnosticStatus(level, f"{self.get_name()}: simulation", message,
-                                self.sim.device, tuple(values))
+                                sim.device, tuple(values))
 
     @property
     def rejected(self) -> dict[str, int]:
@@ -527,7 +534,9 @@ class SurgicalCutNode(Node):
         """``waiting`` (no pose yet), ``live`` or ``stale`` (silent for ``stale_timeout``)."""
         return "waiting" if self._last_pose_wall is None else "stale" if self.stale else "live"
 
-    def _publish_diagnostics(self) -> None:
+    def publish_diagnostics(self) -> None:
+        """Publishes the status of the window since the last diagnostics, and starts a new
+        window (the diagnostics timer's callback)."""
         self._publish(self.diag_pub, encode_diagnostics(
             [self.diagnostic_status()], stamp_ns=self.get_clock().now().nanoseconds))
         self._window.clear()

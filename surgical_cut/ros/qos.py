@@ -1,11 +1,11 @@
-"""QoS profiles of the ROS interface (DESIGN.md), shared by the node and its clients."""
+"""QoS profiles of the ROS interface (docs/design.md), shared by the node and its clients."""
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-#: tool/measured_cp in: best effort, as haptic drivers publish. Keep last 1000, not the 10 first
-#: planned: every pose between two frames feeds the blade sweep, the node drains the queue
-#: once per frame, and a frame of the solver on a 2-core CPU can take 100 ms; at 1 kHz a
-#: depth of 10 lost about 30% of poses whenever the node's core was busy for over 10 ms.
+#: tool/measured_cp in: best effort, as haptic drivers publish. Keep last 1000: every pose
+#: between two frames feeds the blade sweep, the node drains the queue once per frame, and
+#: a frame of the solver on a 2-core CPU can take 100 ms; at 1 kHz a queue of 10 holds
+#: 10 ms, and drops poses whenever the node's core is busy for longer.
 #: 1000 poses hold one second of a 1 kHz stream (about 100 kB).
 POSE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.BEST_EFFORT,

@@ -1,11 +1,11 @@
 """The node's surface output on its own thread: encoding and publishing the Marker and the
 Mesh overlap the next frame's simulation.
 
-On the 2-core CPU a cutting frame of the default scene simulates in about 16 ms, and its
-2 MB Marker and 0.4 MB Mesh take another 4-5 ms to encode, publish and record; one after
-the other they miss a 60 Hz frame. The simulation's Warp kernels and numpy release the
-GIL, so on a second core the output runs beside the next frame (the incision side by side
-in one process: 26.9 ms a cutting frame one after the other, 18.8 ms overlapped).
+On the 2-core CPU, encoding, publishing and recording a cutting frame's 2 MB Marker and
+0.4 MB Mesh adds about a quarter to the frame's simulation; one after the other they miss
+a 60 Hz frame. The simulation's Warp kernels and numpy release the GIL, so on a second
+core the output runs beside the next frame, and a cutting frame costs little more than
+its simulation.
 
 The newest surface wins: a surface still waiting when the next one comes is replaced and
 counted (``skipped``), as a subscriber's keep-last-1 queue would drop it anyway; the last
@@ -49,7 +49,9 @@ class SurfaceOutput:
 
     def __init__(self, send_marker: Callable[[bytes], None], send_mesh: Callable[[bytes], None],
                  frame_id: str, rgba, wall_rgba, on_error: Callable[[Exception], None]):
-        self._send_marker, self._send_mesh = send_marker, send_mesh
+        #: the callables that send a Marker's and a Mesh's CDR bytes (the node's publishers); a
+        #: documented test hook: a test may put a slow subscriber's middleware in their place
+        self.send_marker, self.send_mesh = send_marker, send_mesh
         self.frame_id = frame_id
         self.rgba, self.wall_rgba = tuple(rgba), np.float32(wall_rgba)
         self._on_error = on_error
@@ -129,6 +131,6 @@ class SurfaceOutput:
                                          vertex_colors=colors)
         mesh = encode_mesh(frame.vertices, frame.triangles)
         t1 = time.perf_counter()
-        self._send_marker(marker)
-        self._send_mesh(mesh)
+        self.send_marker(marker)
+        self.send_mesh(mesh)
         return t1 - t0, time.perf_counter() - t1

@@ -210,7 +210,15 @@ class SplittingCubes:
 
     @property
     def rest_surface(self) -> Surface:
+        """The current surface at rest (``Surface``: vertices [m], triangles, dependences)."""
         return self._surface
+
+    @property
+    def initial_surface(self) -> Surface:
+        """The uncut body's surface at rest, which ``reset`` goes back to; a cut's surface
+        keeps its nodes first, in their places. Documented test hook (read-only: do not
+        change its arrays)."""
+        return self._initial_surface
 
     def surface(self) -> tuple[np.ndarray, np.ndarray]:
         """Current vertices [m] (V, 3) float32 and outward triangles (T, 3) int32."""

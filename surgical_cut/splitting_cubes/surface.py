@@ -256,8 +256,8 @@ def replace_cells(old: Surface, new: CellPatches, cells: np.ndarray) -> Surface:
     in the same order (the nodes in use the same), at the cost of copies and a gather of the
     triangles' indices into renumbered vertices: a cell's triangles are one run (``tri_cell``
     sorted), vertex rows are copied in runs, and the uses of vertices and nodes are counted,
-    not searched for (460k triangles on the 2-core CPU: 12 ms, where renumbered nodes and
-    gathers of every row took 25, and boolean passes over all of them 67)."""
+    not searched for (renumbering the nodes and gathering every row costs twice as much on a
+    large surface, boolean passes over all rows five times as much)."""
     cells = np.unique(cells)
     lo = np.searchsorted(old.tri_cell, cells, "left")
     hi = np.searchsorted(old.tri_cell, cells, "right")

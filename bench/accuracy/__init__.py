@@ -1,0 +1,1 @@
+"""Accuracy: the elastic body, the cut surface and the occlusion weights against references."""

@@ -1,0 +1,1 @@
+"""Convergence: CG iterations of the implicit solver under other preconditioners."""

@@ -1,0 +1,1 @@
+"""Peers: our solver beside the soft-body solvers a user could pick instead."""

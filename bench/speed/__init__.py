@@ -1,0 +1,1 @@
+"""Speed: where a frame's time goes, and what each stage costs."""

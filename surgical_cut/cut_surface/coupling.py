@@ -1,0 +1,156 @@
+"""Surface coupling (eq. 5): points in rest space follow the phyxels in their kernel."""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..meshless.model import (SUPPORT_MAX_SPACINGS, SUPPORT_SCALE, Model, State,
+                              find_neighbourhoods)
+from ..meshless.solver import Solver
+from .coupling_kernels import (compute_node_weights, hide_node_phyxels,
+                               interpolate_node_displacements)
+
+__all__ = ["NodeCoupling", "NODE_POINTS"]
+
+#: A node's kernel radius is SUPPORT_SCALE times the distance holding its NODE_POINTS nearest
+#: phyxels: grid nodes lie up to a cell outside the body, where the phyxels are one-sided.
+NODE_POINTS = 8
+
+
+class NodeCoupling:
+    """The kernel of each point: the phyxels it follows, with a weight per pair.
+
+    Args:
+        model: the phyxels.
+        points: rest positions [m] (P, 3) (grid nodes of the surface, or probes).
+        cuts: BVH of every cut triangle so far (rest space), or None: a point follows only
+            the phyxels it sees past them (§7; a point that would see none keeps them all
+            and is counted in ``blind``).
+        keys: (P,) int64, a name per point (grid node keys), for ``update``.
+
+    Attributes: ``weights`` (E,) float per point-phyxel pair, on the device: the kernel
+    weight, 0 where a cut hides the phyxel from the point; ``offsets`` (P+1,) and
+    ``phyxels`` (E,) int32 the CSR of pairs.
+    """
+
+    def __init__(self, model: Model, points: np.ndarray, cuts: wp.Mesh | None = None,
+                 keys: np.ndarray | None = None):
+        d = model.device
+        pts = np.asarray(points, np.float64).reshape(-1, 3)
+        at = wp.array(pts, dtype=wp.vec3, device=d)
+        hood = find_neighbourhoods(model.grid, model.rest, at, NODE_POINTS,
+                                   SUPPORT_MAX_SPACINGS * model.spacing / SUPPORT_SCALE,
+                                   SUPPORT_SCALE, False, d)
+        raw = wp.zeros(len(hood.indices), dtype=float, device=d)
+        if len(pts):
+            wp.launch(compute_node_weights, dim=len(pts),
+                      inputs=[at, model.rest, hood.radii, hood.offsets, hood.indices],
+                      outputs=[raw], device=d)
+        host_offsets = np.zeros(len(pts) + 1, np.int32)
+        np.cumsum(hood.counts, out=host_offsets[1:])
+        self._set_rows(model, np.arange(len(pts), dtype=np.int64) if keys is None
+                       else np.asarray(keys), at, hood.offsets, host_offsets, hood.indices,
+                       raw, wp.clone(raw), wp.zeros(len(pts), dtype=wp.int32, device=d))
+        if cuts is not None:
+            self._hide(cuts)
+
+    def _set_rows(self, model: Model, keys: np.ndarray, points: wp.array, offsets: wp.array,
+                  host_offsets: np.ndarray, phyxels: wp.array, raw: wp.array,
+                  weights: wp.array, blind: wp.array) -> None:
+        """This coupling from its rows (device arrays, and ``offsets`` on the host too):
+        ``raw`` the kernel weights before any cut hid a pair, ``blind`` (P,) 1 for a point
+        that sees no phyxel past the cuts and keeps them all."""
+        self.model, self.keys, self.points, self.count = model, keys, points, len(points)
+        self.offsets, self.phyxels, self.raw, self.weights = offsets, phyxels, raw, weights
+        self._host_offsets, self._blind = host_offsets, blind
+        d = model.device
+        self.u = wp.zeros(self.count, dtype=wp.vec3, device=d)
+        self.grad = wp.zeros(self.count, dtype=wp.mat33, device=d)
+        self._phyxel_grad = wp.zeros(model.count, dtype=wp.mat33, device=d)
+
+    def _hide(self, cuts: wp.Mesh) -> None:
+        """Hides the pairs that ``cuts`` come between (``hide_node_phyxels``)."""
+        if self.count:
+            m = self.model
+            wp.launch(hide_node_phyxels, dim=self.count,
+                      inputs=[cuts.id, self.points, m.rest, self.offsets, self.phyxels,
+                              self.raw],
+                      outputs=[self.weights, self._blind], device=m.device)
+
+    # counted when asked: updating the coupling reads nothing back from the device
+    @property
+    def alone(self) -> int:
+        """Points with no phyxel in their kernel."""
+        return int((np.diff(self._host_offsets) == 0).sum())
+
+    @property
+    def blind(self) -> int:
+        """Points that see no phyxel past the cuts (they keep them all, unhidden)."""
+        return int(self._blind.numpy().sum())
+
+    def update(self, keys: np.ndarray, points: np.ndarray, cuts: wp.Mesh | None,
+               new_cuts: wp.Mesh) -> "NodeCoupling":
+        """The coupling after a cut, equal to ``NodeCoupling(model, points, cuts, keys)``
+        at a fraction of its cost: the points begin with this coupling's (a cut appends the
+        nodes it needs, ``SplittingCubes.node_keys``), which keep their rows, hidden by
+        ``new_cuts`` (this cut's triangles) only, as a cut only ever hides more; each new
+        point gets a row of its own against ``cuts`` (all so far). The rows are joined on the
+        device. With no new point (most cutting frames) this coupling is hidden in place
+        and returned: nothing is allocated or copied.
+
+        Args:
+            keys: (P,) int64, the points' names, this coupling's first; ``points`` [m]
+                (P, 3) their rest positions; ``cuts``, ``new_cuts``: BVHs of all cut
+                triangles and of the new (``cuts`` only new points need: None if none).
+
+        Raises:
+            ValueError: ``keys`` does not begin with this coupling's keys, or new points
+                come without ``cuts``.
+        """
+        keys = np.asarray(keys)
+        n = self.count
+        if len(keys) < n or not np.array_equal(keys[:n], self.keys):
+            raise ValueError("the points of an update must begin with the coupling's own")
+        if len(keys) > n and cuts is None:
+            raise ValueError("new points need the BVH of every cut so far")
+        if len(keys) == n:
+            self._hide(new_cuts)
+            return self
+        pts = np.asarray(points, np.float64).reshape(-1, 3)
+        fresh = NodeCoupling(self.model, pts[n:], cuts, keys[n:])
+        d = self.model.device
+        pairs, fresh_pairs = int(self._host_offsets[-1]), int(fresh._host_offsets[-1])
+        offsets = np.concatenate([self._host_offsets, fresh._host_offsets[1:] + pairs])
+
+        def joined(a: wp.array, b: wp.array, count_a: int, count_b: int,
+                   least: int = 0) -> wp.array:
+            out = wp.zeros(max(count_a + count_b, least), dtype=a.dtype, device=d)
+            if count_a:
+                wp.copy(out, a, count=count_a)
+            if count_b:
+                wp.copy(out, b, dest_offset=count_a, count=count_b)
+            return out
+
+        merged = NodeCoupling.__new__(NodeCoupling)
+        merged._set_rows(self.model, keys,
+                         joined(self.points, fresh.points, n, fresh.count),
+                         wp.array(offsets, dtype=wp.int32, device=d), offsets,
+                         # pair arrays hold one entry of padding when empty
+                         *(joined(getattr(self, name), getattr(fresh, name), pairs, fresh_pairs,
+                                  1) for name in ("phyxels", "raw", "weights")),
+                         joined(self._blind, fresh._blind, n, fresh.count))
+        merged._hide(new_cuts)
+        return merged
+
+    def displacements(self, solver: Solver, state: State) -> tuple[wp.array, wp.array]:
+        """Displacements [m] (P,) vec3 and gradients [-] (P,) mat33 of the points (eq. 5),
+        device arrays owned by this object (overwritten by the next call)."""
+        m = self.model
+        grads = solver.gradients(state, self._phyxel_grad)
+        if self.count:
+            wp.launch(interpolate_node_displacements, dim=self.count,
+                      inputs=[self.points, m.rest, state.x, grads, self.offsets, self.phyxels,
+                              self.weights],
+                      outputs=[self.u, self.grad], device=m.device)
+        return self.u, self.grad
