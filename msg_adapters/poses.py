@@ -162,12 +162,19 @@ def _stamp_ns(header: Any) -> int:
 class LossCounter:
     """Counts messages a subscription never got, from gaps in the publisher's sequence
     numbers (rmw message info ``publication_sequence_number``): a best-effort queue that
-    overflowed in a burst, or a lossy link. One publisher per topic, as a device driver is;
-    a number that goes back (a new or restarted publisher) starts counting afresh."""
+    overflowed in a burst, or a lossy link. The numbers are one publisher's: a number that
+    goes back (a new or restarted publisher) starts counting afresh, and while several
+    publishers share the topic their numbers interleave, so the caller counts nothing then
+    (``restart`` at each message: rclpy's message info does not say which publisher sent
+    it)."""
 
     def __init__(self):
         self.lost = 0
         self._last: int | None = None
+
+    def restart(self) -> None:
+        """Forgets the last number: the next one starts counting afresh."""
+        self._last = None
 
     def receive(self, sequence_number: int | None) -> None:
         if not sequence_number:  # 0 or None: the middleware does not number its messages

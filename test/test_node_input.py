@@ -166,3 +166,24 @@ def test_wrench_rate_sends_the_latest_wrench_at_that_rate(make_node, base, spin_
     assert node.wrenches == 0  # nothing per pose
     spin_until(node, lambda: False, 0.5)
     assert 10 <= node.wrenches <= 30  # 50 Hz for 0.5 s, whatever frames ran between
+
+
+def test_two_publishers_on_the_pose_topic_warn_and_their_numbers_count_no_loss(
+        make_node, base, rclpy_context, spin_until):
+    """A device and a replay (or a test injector) on one topic: their sequence numbers
+    interleave, so gaps between them are no losses; the status says how many publish."""
+    node = make_node(**base)
+    other = __import__("rclpy").create_node("publishers", context=rclpy_context)
+    try:
+        for _ in range(2):
+            other.create_publisher(PoseStamped, "tool/measured_cp", 10)
+        assert spin_until(node, lambda: node.run_frames() or
+                          _values(node)["pose_publishers"] == "2", 10.0)
+        for k, seq in enumerate([1, 1, 2, 2, 3, 7, 4, 8]):  # two streams, interleaved
+            _send(node, _pose((k + 1) * MS), seq)
+        status = node.diagnostic_status()
+        values = dict(status.values)
+        assert values["poses_accepted"] == "8" and values["poses_lost"] == "0"
+        assert status.level == 1 and "2 publishers on the pose topic" in status.message
+    finally:
+        other.destroy_node()

@@ -235,6 +235,7 @@ class SurgicalCutNode(Node):
         self.stale = False
         self.stale_events = self.bursts = self.wrenches = 0
         self.queue_full = 0  # poses rejected because MAX_QUEUED_POSES were waiting
+        self._pose_publishers = 0  # publishers matched on the pose topic, as of the last frame
         self.first_cut_frame_s: float | None = None  # the first frame that cut [s]
 
         self._window: dict[str, list[float]] = defaultdict(list)  # since the last diagnostics
@@ -316,7 +317,10 @@ class SurgicalCutNode(Node):
         node through it without DDS."""
         if self.bag is not None:
             self.bag.write(self._pose_sub.topic_name, self.get_clock().now().nanoseconds, data)
-        self.lost.receive(info.get("publication_sequence_number"))
+        if self._pose_publishers <= 1:
+            self.lost.receive(info.get("publication_sequence_number"))
+        else:  # interleaved numbers of several publishers: gaps are no losses
+            self.lost.restart()
         sample = self.poses.from_cdr(data, self._decode)
         if sample is None:
             return
@@ -399,6 +403,7 @@ class SurgicalCutNode(Node):
         frame on the wall clock, or every frame the poses' stamps have completed. Tests
         drive frames through it without a timer."""
         start = self._stopwatch()
+        self._pose_publishers = self._pose_sub.get_publisher_count()
         self._drain_poses()
         self._check_stale()
         if self.frame_clock == "wall":
@@ -480,7 +485,7 @@ class SurgicalCutNode(Node):
             ("triangles", str(sim.triangles)),
             ("nonmanifold_centres", str(sim.nonmanifold_centres)),
             ("poses_accepted", str(self.poses.accepted)),
-            ("pose_publishers", str(self._pose_sub.get_publisher_count())),
+            ("pose_publishers", str(self._pose_publishers)),
             ("pose_type", self.pose_type),
             ("frame_clock", self.frame_clock),
             ("stream", self.stream_state),
@@ -516,6 +521,10 @@ class SurgicalCutNode(Node):
         skipped = self.output.skipped - self._window_skipped
         if skipped:
             level, message = 1, f"{message}; {skipped} surfaces replaced before they went out"
+        if self._pose_publishers > 1:
+            level, message = 1, (f"{self._pose_publishers} publishers on the pose topic: the "
+                                 f"poses of all are simulated, and losses are not counted; "
+                                 f"{message}")
         if self.stale:
             level, message = 1, f"tool stream stale: tool held; {message}"
         return DiagnosticStatus(level, f"{self.get_name()}: simulation", message,
