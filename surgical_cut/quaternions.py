@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["quat_to_matrix", "quat_product", "slerp", "yaw_quat"]
+__all__ = ["quat_to_matrix", "quat_product", "slerp", "yaw_quat", "shortest_arc"]
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -48,3 +48,18 @@ def yaw_quat(yaw: np.ndarray) -> np.ndarray:
     q = np.zeros((len(yaw), 4))
     q[:, 2], q[:, 3] = np.sin(yaw / 2), np.cos(yaw / 2)
     return q
+
+
+def shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The unit quaternion (4,) of the smallest rotation that turns direction ``a`` (3,) onto
+    direction ``b`` (3,) (neither need be unit; a half turn about an axis normal to ``a``
+    when they are opposite)."""
+    a = np.asarray(a, np.float64) / np.linalg.norm(a)
+    b = np.asarray(b, np.float64) / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    w = 1.0 + float(a @ b)
+    if w < 1e-12:  # opposite: any axis normal to a
+        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        w = 0.0
+    q = np.append(axis, w)
+    return q / np.linalg.norm(q)

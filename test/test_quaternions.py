@@ -3,7 +3,7 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from surgical_cut.quaternions import quat_product, quat_to_matrix, slerp, yaw_quat
+from surgical_cut.quaternions import quat_product, quat_to_matrix, shortest_arc, slerp, yaw_quat
 
 RNG = np.random.default_rng(7)
 Q = Rotation.random(5, random_state=3).as_quat()  # xyzw, unit
@@ -36,3 +36,12 @@ def test_yaw_turns_about_z():
     np.testing.assert_allclose(yaw_quat(yaw),
                                Rotation.from_euler("z", yaw[:, None]).as_quat(),
                                atol=1e-12)
+
+
+def test_the_shortest_arc_turns_one_direction_onto_the_other():
+    for a, b in [(RNG.normal(size=3), RNG.normal(size=3)), ([0, 0, 1.0], [0, 0, 2.0]),
+                 ([0, 0, 1.0], [0, 0, -3.0]), ([1.0, 0, 0], [-1.0, 0, 0])]:
+        q = shortest_arc(a, b)
+        assert abs(np.linalg.norm(q) - 1.0) < 1e-12
+        np.testing.assert_allclose(quat_to_matrix(q) @ (np.asarray(a) / np.linalg.norm(a)),
+                                   np.asarray(b) / np.linalg.norm(b), atol=1e-12)

@@ -20,13 +20,15 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from shape_msgs.msg import Mesh
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import Marker
+from visualization_msgs.msg import Marker, MarkerArray
 
 from msg_adapters import (POSE_DECODERS, DiagnosticStatus, LossCounter, PoseValidator,
                           encode_diagnostics, encode_wrench_stamped)
@@ -39,8 +41,9 @@ from surgical_cut.transforms import RigidTransform
 
 from .bag import BagWriter
 from .console import run_node
-from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS, WRENCH_QOS
+from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS, TOOL_QOS, WRENCH_QOS
 from .surface_output import SurfaceFrame, SurfaceOutput
+from .tool_markers import blade_segment, force_marker, status_text, tool_markers, tool_state
 
 TISSUE_RGBA = (0.86, 0.48, 0.44, 1.0)
 CUT_RGBA = (0.55, 0.10, 0.12, 1.0)  # vertices of cut walls, so RViz shows where it was cut
@@ -144,6 +147,12 @@ class SurgicalCutNode(Node):
              _text("surface_topic")),
             ("mesh_topic", "tissue/mesh", True, "Surface shape_msgs/Mesh output",
              _text("mesh_topic")),
+            ("tool_markers_topic", "tool/markers", True,
+             "The tool as the node sees it (visualization_msgs/MarkerArray)",
+             _text("tool_markers_topic")),
+            ("force_topic", "tool/force", True,
+             "The contact force as an arrow at the blade tip (visualization_msgs/Marker)",
+             _text("force_topic")),
             ("quaternion_tolerance", 0.01, True,
              "Largest accepted | |q| - 1 |, in (0, 1]; closer quaternions are normalised",
              _number("quaternion_tolerance", 0.0, 1.0)),
@@ -217,6 +226,8 @@ class SurgicalCutNode(Node):
         self.mesh_pub = self.create_publisher(Mesh, p["mesh_topic"], SURFACE_QOS)
         self.wrench_pub = self.create_publisher(WrenchStamped, p["wrench_topic"], WRENCH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.tool_pub = self.create_publisher(MarkerArray, p["tool_markers_topic"], TOOL_QOS)
+        self.force_pub = self.create_publisher(Marker, p["force_topic"], TOOL_QOS)
         self._pose_sub = self.create_subscription(POSE_TYPES[self.pose_type], p["pose_topic"],
                                                   self.take_pose, POSE_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -299,7 +310,9 @@ class SurgicalCutNode(Node):
                 (self.surface_pub, "visualization_msgs/msg/Marker", SURFACE_QOS),
                 (self.mesh_pub, "shape_msgs/msg/Mesh", SURFACE_QOS),
                 (self.wrench_pub, "geometry_msgs/msg/WrenchStamped", WRENCH_QOS),
-                (self.diag_pub, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS)]:
+                (self.diag_pub, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS),
+                (self.tool_pub, "visualization_msgs/msg/MarkerArray", TOOL_QOS),
+                (self.force_pub, "visualization_msgs/msg/Marker", TOOL_QOS)]:
             bag.add_topic(pub_or_sub.topic_name, msgtype, [qos])
         return bag
 
@@ -437,6 +450,8 @@ class SurgicalCutNode(Node):
             self._cut_totals["cut_edges_already_cut"] += stats.cut.already_cut
         if stats.surface_changed:
             self.publish_surface()
+        if self.sim.tool_pose is not None:
+            self._publish_tool(stats)
         timings["frame"] = self._stopwatch() - start
         self.frames += 1
         self._window_frames += 1
@@ -444,6 +459,26 @@ class SurgicalCutNode(Node):
         if "cut" in timings and self.first_cut_frame_s is None:
             self.first_cut_frame_s = timings["frame"]
         self._record(timings)
+
+    def _publish_tool(self, stats) -> None:
+        """The tool as the last frame left it: blade and capsule coloured by what it did, and
+        the contact force at its tip, stamped with the newest pose the frame took."""
+        pose, tool = self.sim.tool_pose, self.scene.tool
+        stamp_ns = self._surface_stamp_ns or 0
+        blade = blade_segment(pose, tool.blade_start, tool.blade_end)
+        state = tool_state(stats)
+        markers = tool_markers(blade, tool.shaft_radius, state, stamp_ns=stamp_ns,
+                               frame_id=self.frame_id)
+        rate = self._window_frames / max(self._stopwatch() - self._window_start, 1e-9)
+        lo, hi = self.scene.bounds
+        above = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), hi[2] + 0.01])
+        markers.markers.append(status_text(f"{rate:.0f} of {self.frame_rate:g} frames/s, tool "
+                                           f"{state}", above, stamp_ns=stamp_ns,
+                                           frame_id=self.frame_id))
+        self._publish(self.tool_pub, serialize_message(markers))
+        self._publish(self.force_pub, serialize_message(force_marker(
+            pose.position, self.sim.contact_wrench()[0], stamp_ns=stamp_ns,
+            frame_id=self.frame_id)))
 
     def _record(self, timings: dict) -> None:
         """Stage timings [s] into the diagnostics' window and the run's summary."""

@@ -36,3 +36,9 @@ WRENCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 REPLAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+
+#: tool/markers and tool/force out: the tool as the node sees it, the latest matters; reliable,
+#: as RViz subscribes to markers by default.
+TOOL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
