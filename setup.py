@@ -12,7 +12,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.rviz")
+         + glob("config/*.json")),
     ],
     python_requires=">=3.10",
     install_requires=[
@@ -40,7 +41,11 @@ setup(
             "rtree",
             "scikit-fem",
             "embreex",
+            "foxglove-sdk",
+            "websockets",
+            "protobuf",
         ],
+        "viewers": ["foxglove-sdk"],
         "bench": ["newton", "scikit-fem", "embreex", "matplotlib", "tqdm"],
     },
     zip_safe=True,
@@ -48,7 +53,6 @@ setup(
     maintainer_email="surgical-cut@example.org",
     description="Real-time soft-tissue cutting simulation for ROS 2 (splitting cubes + MLS on Warp)",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "surgical_cut_node = surgical_cut.ros.node:main",

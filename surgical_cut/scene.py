@@ -293,13 +293,15 @@ def _plasticity(data: Any) -> Plasticity:
 
 
 def default_scene_path() -> Path:
-    """The default scene: the installed share/surgical_cut copy, else the source checkout's."""
+    """The default scene: the installed share/surgical_cut copy (beside the package in its
+    install prefix, as colcon installs it, or in the venv's), else the source checkout's."""
     import sys
 
-    for candidate in (
-        Path(sys.prefix) / "share" / "surgical_cut" / "config" / "default_scene.yaml",
-        Path(__file__).resolve().parent.parent / "config" / "default_scene.yaml",
-    ):
+    share = Path("share") / "surgical_cut" / "config" / "default_scene.yaml"
+    here = Path(__file__).resolve().parent  # <prefix>/lib/pythonX.Y/site-packages/surgical_cut
+    prefixes = [here.parents[3]] if len(here.parents) > 3 else []
+    for candidate in [p / share for p in prefixes + [Path(sys.prefix)]] + [
+            here.parent / "config" / "default_scene.yaml"]:
         if candidate.is_file():
             return candidate
     raise FileNotFoundError("default_scene.yaml is neither installed nor in the source tree")

@@ -24,14 +24,18 @@ import warp as wp
 
 from .cut_surface import coupling_kernels
 from .devices import DEVICES_HELP, resolve_device
-from .meshless import kernels, pieces, rest_map
+from .meshless import elasticity, mls_kernels, pieces, rest_map, substepper
+from .meshless.explicit import kernels as explicit_kernels
+from .meshless.implicit import cg, coarse
+from .meshless.implicit import kernels as implicit_kernels
 from .occlusion import kernels as occlusion_kernels
 from .splitting_cubes import kernels as splitting_cubes_kernels
 
 __all__ = ["warm_kernels", "KERNEL_MODULES"]
 
 #: Every module that holds kernels a session can launch.
-KERNEL_MODULES = (kernels, pieces, rest_map, occlusion_kernels, splitting_cubes_kernels,
+KERNEL_MODULES = (mls_kernels, elasticity, explicit_kernels, implicit_kernels, cg, coarse,
+                  substepper, pieces, rest_map, occlusion_kernels, splitting_cubes_kernels,
                   coupling_kernels)
 
 

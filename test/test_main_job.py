@@ -1,15 +1,16 @@
-"""The main job end to end: node and fake tool processes, PNG, timing summary and session
-bag written; the session replays to the same surface."""
+"""The main job end to end: node and fake tool processes, PNG, timing summary, session bag
+and its animation written; the session replays to the same surface."""
 
 import json
 import subprocess
 import sys
 
 import numpy as np
-from PIL import Image
+from PIL import Image, ImageSequence
 
 from surgical_cut import default_scene_path
-from surgical_cut.ros.bag import read_messages
+from surgical_cut.ros.animation import marker_surface
+from surgical_cut.ros.bag import TYPESTORE, read_messages
 from test_sessions import Checker, _replay
 
 
@@ -18,10 +19,17 @@ def _demo(args, env, timeout=240):
                           capture_output=True, text=True, timeout=timeout)
 
 
+def _wall_pixels(image):
+    """Pixels in the cut walls' dark red (red over three times green; tissue pink is under
+    two), which shading keeps."""
+    r, g = image[..., 0].astype(int), image[..., 1].astype(int)
+    return int(((r > 3 * g) & (r > 20)).sum())
+
+
 def test_main_job_writes_picture_timing_and_a_session_that_replays(
         rclpy_context, ros_env, processes, spin_until, tmp_path):
     out = tmp_path / "demo"
-    run = _demo(["--out", str(out), "--duration", "1.0", "--trajectory", "random"], ros_env)
+    run = _demo(["--out", str(out), "--duration", "1.0", "--trajectory", "incision"], ros_env)
     assert run.returncode == 0, run.stderr
     assert str(out / "surface.png") in run.stdout
     image = np.asarray(Image.open(out / "surface.png").convert("RGB"))
@@ -36,10 +44,27 @@ def test_main_job_writes_picture_timing_and_a_session_that_replays(
     assert "median ms" in (out / "timing.txt").read_text()
     assert "Traceback" not in run.stderr
 
+    # the animation: the session's surfaces from the bag, uncut first, cut last
+    gif = out / "session.gif"
+    assert str(gif) in run.stdout
+    with Image.open(gif) as animation:
+        assert animation.format == "GIF" and animation.n_frames > 1
+        frames = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(animation)]
+    assert not np.array_equal(frames[0], frames[-1])
+    assert _wall_pixels(frames[0]) == 0 < _wall_pixels(frames[-1])
+
     # the session bag: every pose the node took, and its surfaces; a replay reproduces them
     session = out / "session"
     topics = [topic for topic, _, _, _ in read_messages(session)]
     assert topics.count("/tool/measured_cp") == summary["poses_accepted"]
+    # the animation's Marker decoder reads what rosbags' deserialiser reads
+    marker = [d for _, _, _, d in read_messages(session, ["/tissue/surface"])][-1]
+    points, face_rgb = marker_surface(marker)
+    msg = TYPESTORE.deserialize_cdr(marker, "visualization_msgs/msg/Marker")
+    assert len(points) == len(msg.points) > 0
+    assert np.array_equal(points, [(p.x, p.y, p.z) for p in msg.points])
+    colors = np.array([(c.r, c.g, c.b) for c in msg.colors], dtype=np.float64)
+    assert np.array_equal(face_rgb, colors.reshape(-1, 3, 3).mean(axis=1))
     recorded = [d for _, _, _, d in read_messages(session, ["/tissue/mesh"])][-1]
     checker = Checker(rclpy_context, spin_until)
     try:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from surgical_cut.meshless import Control, ImplicitSolver, Model, Substepper, sample_phyxels
-from surgical_cut.meshless.implicit import CONTACT_MARGIN_SPACINGS
+from surgical_cut.meshless.implicit.solver import CONTACT_MARGIN_SPACINGS
 from surgical_cut.reference import meshless as ref
 
 from test_meshless_kernels import SPACING, block_scene, host_rows
@@ -248,21 +248,21 @@ def test_a_body_of_more_aggregates_than_the_coarse_limit_takes_cubes_of_5_then_j
     """Aggregates are cubes of 3 spacings, or of 5 where those would be more than
     ``COARSE_MAX``, never larger: a body that needs more runs Jacobi alone, as one with too
     few does."""
-    from surgical_cut.meshless import implicit
+    from surgical_cut.meshless.implicit import coarse
 
     model, _ = clamped_block(spacing=0.002, size=(0.06, 0.04, 0.02))
     rest, fixed = model.rest.numpy().astype(np.float64), model.fixed.numpy() != 0
-    count = {side: len(implicit.coarse_aggregates(rest, fixed, model.spacing, side)[1]) - 1
+    count = {side: len(coarse.coarse_aggregates(rest, fixed, model.spacing, side)[1]) - 1
              for side in (3, 5)}
-    assert implicit.COARSE_MIN <= count[5] < count[3] <= implicit.COARSE_MAX["cpu"]
+    assert coarse.COARSE_MIN <= count[5] < count[3] <= coarse.COARSE_MAX["cpu"]
 
     def solver():
         return ImplicitSolver(model, [0.0, 0.0, -9.81], 30.0)
 
     assert (solver().coarse_side, solver().coarse_size) == (3, 3 * count[3])
-    monkeypatch.setitem(implicit.COARSE_MAX, "cpu", count[3] - 1)
+    monkeypatch.setitem(coarse.COARSE_MAX, "cpu", count[3] - 1)
     assert (solver().coarse_side, solver().coarse_size) == (5, 3 * count[5])
-    monkeypatch.setitem(implicit.COARSE_MAX, "cpu", count[5] - 1)
+    monkeypatch.setitem(coarse.COARSE_MAX, "cpu", count[5] - 1)
     assert solver().coarse_size == 0
 
 
@@ -345,7 +345,7 @@ def test_the_matrix_product_sums_x_dot_ax_over_every_phyxel_by_blocks(cloud, mon
     # multiple of 256)
     import warp as wp
 
-    from surgical_cut.meshless.kernels import REDUCE_BLOCK
+    from surgical_cut.meshless.launch import REDUCE_BLOCK
 
     model, solver, rest, *_ = cloud
     assert model.count % REDUCE_BLOCK

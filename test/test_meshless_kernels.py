@@ -8,8 +8,8 @@ import warp as wp
 from surgical_cut import load_scene
 from surgical_cut.cut_surface import NODE_POINTS, NodeCoupling
 from surgical_cut.meshless import Control, Model, Solver, sample_phyxels
-from surgical_cut.meshless.model import (SUPPORT_MAX_SPACINGS, SUPPORT_POINTS, SUPPORT_SCALE,
-                                         find_neighbourhoods)
+from surgical_cut.meshless.mls import (SUPPORT_MAX_SPACINGS, SUPPORT_POINTS, SUPPORT_SCALE,
+                                       find_neighbourhoods)
 from surgical_cut.reference import meshless as ref
 
 SPACING = 0.004
@@ -278,8 +278,8 @@ def test_gpu_row_layout_gives_the_same_substep_bit_for_bit():
 
 
 def test_neighbourhoods_refuse_more_nearest_points_than_the_kernel_keeps(cloud):
-    from surgical_cut.meshless.kernels import MAX_SUPPORT_POINTS
-    from surgical_cut.meshless.model import find_neighbourhoods
+    from surgical_cut.meshless.mls import find_neighbourhoods
+    from surgical_cut.meshless.mls_kernels import MAX_SUPPORT_POINTS
 
     model, _, _ = cloud
     with pytest.raises(ValueError, match="k_min must be in"):

@@ -222,8 +222,8 @@ def test_the_largest_speed_is_taken_a_block_at_a_time_up_to_the_last_phyxel(monk
     # enable_cpu_blocks the CPU runs a GPU's blocks of 256, the last one part empty
     import warp as wp
 
-    from surgical_cut.meshless.kernels import REDUCE_BLOCK, compute_max_speed
-    from surgical_cut.meshless.solver import launch_over_blocks
+    from surgical_cut.meshless.launch import REDUCE_BLOCK, launch_over_blocks
+    from surgical_cut.meshless.substepper import compute_max_speed
 
     monkeypatch.setattr(wp.config, "enable_cpu_blocks", cpu_blocks)
     count = 2 * REDUCE_BLOCK + 44

@@ -14,7 +14,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 
 from surgical_cut import default_scene_path, load_scene
-from surgical_cut.ros.node import CUT_RGBA
+from surgical_cut.viewers.style import CUT_RGBA
 from surgical_cut.ros.qos import DIAGNOSTICS_QOS, SURFACE_QOS
 from surgical_cut.trajectories import make_trajectory
 

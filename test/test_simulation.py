@@ -211,7 +211,7 @@ def test_a_tool_whose_tip_is_in_the_tissue_pushes_nothing(sim):
         sim.push_tool_pose(k / 60, [0.0, 0.0, top - 0.006 - 0.0001 * k], [0, 0, 0, 1])
         stats = sim.step(1 / 60)
     assert stats.solver.contacts == 0
-    assert sim.control.radius > 0 and sim.control.tool.numpy()[6, 0] == 0.0
+    assert sim.control.radius > 0 and sim.control.device_radius() == 0.0
     force, _ = sim.contact_wrench()
     assert not force.any()
 

@@ -7,8 +7,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from surgical_cut.quaternions import quat_to_matrix
 from surgical_cut.ros.qos import TOOL_QOS
-from surgical_cut.ros.tool_markers import (FORCE_ARROW_M_PER_N, STATE_RGBA, force_marker,
-                                           tool_markers)
+from surgical_cut.ros.tool_markers import force_marker, tool_markers
+from surgical_cut.viewers.style import FORCE_ARROW_M_PER_N, STATE_RGBA
 
 MS = 1_000_000
 

@@ -31,7 +31,7 @@ import warp as wp
 from bench.machine import RESULTS, describe, device_bench, write_doc
 from bench.scenes import default_scene
 from surgical_cut.meshless import Control, Model, Solver, sample_phyxels
-from surgical_cut.meshless.model import SUPPORT_SCALE
+from surgical_cut.meshless.mls import SUPPORT_SCALE
 from surgical_cut.occlusion import OcclusionDisks, cut_mesh, disk_samples, obscured_samples
 from surgical_cut.reference.occlusion import EmbreeOccluder
 

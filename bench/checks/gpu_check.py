@@ -133,7 +133,7 @@ def _check_overlap(device: str, check) -> None:
     for detached in (True, False):
         sim = Simulation(scene, device=device)
         if not detached:
-            sim.body.substepper._detached = None  # the graph on Warp's stream
+            sim.body.substepper.overlap = False  # the graph on Warp's stream
         for frame in range(90):
             push_poses(sim, traj, frame * FRAME, (frame + 1) * FRAME)
             stats = sim.step(FRAME)

@@ -32,7 +32,8 @@ import warp as wp
 from bench.machine import describe, write_doc
 from bench.scenes import FRAME, cutting, default_scene, push_poses, tool_path
 from surgical_cut import Simulation
-from surgical_cut.meshless.implicit import ImplicitSolver
+from surgical_cut.meshless import ImplicitSolver
+from surgical_cut.meshless.implicit.solver import SolveRecord
 
 AGGREGATE = 2  # phyxels along each side of an aggregate
 METHODS = ("jacobi", "two-level", "two-level, stale", "the solver")
@@ -67,8 +68,9 @@ def block_jacobi(inverse: np.ndarray) -> sp.csr_matrix:
 
 
 class Probe:
-    """Wraps ``ImplicitSolver._solve``: each solve runs as the solver does, then is solved
-    again with every preconditioner; ``counts[method]`` lists the iterations per solve."""
+    """Hooks the solver's solves (``ImplicitSolver.on_solve``): each solve runs as the
+    solver does, then is solved again with every preconditioner; ``counts[method]`` lists
+    the iterations per solve."""
 
     def __init__(self, sim: Simulation):
         self.model = m = sim.body.model
@@ -86,20 +88,15 @@ class Probe:
         self._stale = None
         self._x = wp.zeros(m.count, dtype=wp.vec3, device=m.device)
 
-    def install(self) -> None:
-        original = ImplicitSolver._solve
-        probe = self
+    def install(self, solver: ImplicitSolver) -> None:
+        def solved(record: SolveRecord) -> None:
+            self.counts["the solver"].append(record.iterations)
+            self.compare(solver, record.rhs.astype(np.float64).ravel(),
+                         record.start.astype(np.float64).ravel(),
+                         record.normal.astype(np.float64),
+                         record.block_inverse.astype(np.float64))
 
-        def solve(solver: ImplicitSolver) -> None:
-            system = (solver._rhs.numpy().astype(np.float64).ravel(),
-                      solver._dv.numpy().astype(np.float64).ravel(),
-                      solver._normal.numpy().astype(np.float64),
-                      solver._inverse.numpy().astype(np.float64))
-            original(solver)
-            probe.counts["the solver"].append(int(solver._count.numpy()[0]))
-            probe.compare(solver, *system)
-
-        ImplicitSolver._solve = solve
+        solver.on_solve = solved
 
     def _apply(self, solver: ImplicitSolver, x: np.ndarray) -> np.ndarray:
         self._x.assign(x.reshape(-1, 3).astype(np.float32))
@@ -118,7 +115,7 @@ class Probe:
         fresh = np.linalg.inv(coarse)
         if self._stale is None:
             self._stale = fresh
-        floor = solver.floor ** 2 * solver._gravity_scale * solver._dt ** 2
+        floor = solver.stop_floor
         tolerance2 = solver.tolerance ** 2
         jacobi = block_jacobi(inverse)
         for name, inverse_coarse in (("jacobi", None), ("two-level", fresh),
@@ -138,7 +135,7 @@ def main() -> int:
     sim = Simulation(scene, device="cpu")
     sim.body.substepper.use_graphs = False  # each solve runs through Python, to be probed
     probe = Probe(sim)
-    probe.install()
+    probe.install(sim.body.solver)
     traj = tool_path(scene)
     t, solves = 0.0, []
     while t < traj.duration:

@@ -40,7 +40,7 @@ from bench.convergence.cg_preconditioners import block_jacobi, pcg
 from bench.machine import Progress, describe, write_doc
 from bench.scenes import FRAME, push_poses, scene_with, tool_path
 from surgical_cut import Simulation
-from surgical_cut.meshless.implicit import coarse_aggregates
+from surgical_cut.meshless.implicit.coarse import coarse_aggregates
 
 
 def mid_incision(phyxels: int) -> Simulation:
@@ -143,7 +143,7 @@ def main() -> int:
     full = assemble(sim)
     asymmetry = abs(full[dof][:, dof] - full[dof][:, dof].T).max() / abs(full).max()
     a = (0.5 * (full + full.T))[dof][:, dof].tocsr()
-    b = solver._rhs.numpy().astype(np.float64).ravel()[dof]
+    b = solver.right_hand_side.astype(np.float64).ravel()[dof]
     rest = model.rest.numpy().astype(np.float64)[free]
     jacobi = block_jacobi(np.linalg.inv(diagonal_blocks(a)))
     v = np.random.default_rng(0).normal(size=len(b))
@@ -151,7 +151,7 @@ def main() -> int:
         v = jacobi @ (a @ v)
         rho = np.linalg.norm(v)
         v /= rho
-    floor = solver.floor ** 2 * solver._gravity_scale * solver._dt ** 2
+    floor = solver.stop_floor
 
     def count(precondition) -> int:
         return pcg(lambda x: a @ x, b, np.zeros_like(b), precondition, jacobi, lambda r: r,

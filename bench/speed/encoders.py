@@ -24,7 +24,7 @@ from visualization_msgs.msg import Marker
 
 from bench.machine import describe, write_doc
 from msg_adapters import encode_marker_triangles, encode_mesh
-from surgical_cut.ros.node import TISSUE_RGBA
+from surgical_cut.viewers.style import TISSUE_RGBA
 
 POINTS = (3_000, 30_000, 300_000)
 

@@ -27,7 +27,8 @@ from surgical_cut.meshless import Control, Model, Solver, Substepper, sample_phy
 from surgical_cut.scene import load_scene
 
 SUBSTEPS = 20
-# bytes per phyxel and per edge that one substep reads or writes once (see kernels.py):
+# bytes per phyxel and per edge that one substep reads or writes once (see the kernels in
+# meshless/elasticity.py and meshless/explicit/kernels.py):
 # forces: rest, x, edge_base, degree, d_sum, c_moment, c_sum, volume in; own_force out; per
 # edge neighbours, d, c in, pair_force out. Integrate: x, v, mass, fixed, own_force, rev_base,
 # rev_degree in; x, v out; per edge rev_edge, pair_force in.

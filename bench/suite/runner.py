@@ -239,7 +239,7 @@ def publish_cost(device: str, repeats: int = 10) -> list[dict]:
 
     from msg_adapters import encode_marker_triangles, encode_mesh
     from surgical_cut import Simulation
-    from surgical_cut.ros.node import TISSUE_RGBA
+    from surgical_cut.viewers.style import TISSUE_RGBA
     from surgical_cut.ros.qos import SURFACE_QOS
 
     sphere = trimesh.creation.icosphere(subdivisions=7, radius=0.02)

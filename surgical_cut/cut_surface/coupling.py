@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..meshless.model import (SUPPORT_MAX_SPACINGS, SUPPORT_SCALE, Model, State,
-                              find_neighbourhoods)
-from ..meshless.solver import Solver
+from ..meshless.solver_base import SolverBase
+from ..meshless.mls import SUPPORT_MAX_SPACINGS, SUPPORT_SCALE, find_neighbourhoods
+from ..meshless.model import Model, State
 from .coupling_kernels import (compute_node_weights, hide_node_phyxels,
                                interpolate_node_displacements)
 
@@ -143,7 +143,7 @@ class NodeCoupling:
         merged._hide(new_cuts)
         return merged
 
-    def displacements(self, solver: Solver, state: State) -> tuple[wp.array, wp.array]:
+    def displacements(self, solver: SolverBase, state: State) -> tuple[wp.array, wp.array]:
         """Displacements [m] (P,) vec3 and gradients [-] (P,) mat33 of the points (eq. 5),
         device arrays owned by this object (overwritten by the next call)."""
         m = self.model

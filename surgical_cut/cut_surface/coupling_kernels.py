@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..meshless.kernels import compute_kernel_weight
+from ..meshless.mls_kernels import compute_kernel_weight
 from ..occlusion.kernels import box_touches_mesh, ray_blocked
 
 wp.set_module_options({"enable_backward": False})

@@ -2,10 +2,12 @@
 and the ``ElasticBody`` that owns them."""
 
 from .body import ElasticBody
-from .implicit import ImplicitSolver
+from .control import Control
+from .explicit.solver import Solver
+from .implicit.solver import ImplicitSolver
 from .model import Model, State
 from .sampling import PhyxelSamples, sample_phyxels
-from .solver import Control, Solver, Substepper, SubstepStats
+from .substepper import Substepper, SubstepStats
 
 __all__ = ["ElasticBody", "Model", "State", "Solver", "ImplicitSolver", "Control", "Substepper",
            "SubstepStats", "PhyxelSamples", "sample_phyxels"]

@@ -7,12 +7,14 @@ import warp as wp
 
 from ..occlusion import OcclusionDisks, OcclusionStats
 from ..scene import Scene
-from .implicit import ImplicitSolver
+from .control import Control
+from .explicit.solver import Solver
+from .implicit.solver import ImplicitSolver
 from .model import Model, State
 from .pieces import Pieces, PieceStats
 from .rest_map import RestMap
 from .sampling import sample_phyxels
-from .solver import Control, Solver, Substepper, SubstepStats
+from .substepper import Substepper, SubstepStats
 
 __all__ = ["ElasticBody"]
 

@@ -9,83 +9,20 @@ import numpy as np
 import warp as wp
 
 from ..scene import Material
-from .kernels import (MAX_SUPPORT_POINTS, compute_mls_matrices, compute_support_radii,
-                      copy_reverse_rows, count_neighbours, fill_neighbours)
+from .mls import (SUPPORT_MAX_SPACINGS, SUPPORT_POINTS, SUPPORT_SCALE, find_neighbourhoods,
+                  fit_rows, hash_grid)
 from .sampling import PhyxelSamples
 
-__all__ = ["Model", "State", "Neighbourhoods", "find_neighbourhoods", "hash_grid"]
+__all__ = ["Model", "State"]
 
-#: A phyxel's support radius is SUPPORT_SCALE times the distance holding its SUPPORT_POINTS
-#: nearest phyxels: about 2.1 spacings inside a lattice and on its faces (32 neighbours
-#: inside), wider at edges and corners so that they too have enough well-spread neighbours
-#: for the quadratic fit (Müller 2004 §4 picks h from the local density the same way).
-SUPPORT_POINTS = 10
-SUPPORT_SCALE = 1.5
-#: ...but never more than this many spacings (a thin sheet or a lonely phyxel stays local).
-SUPPORT_MAX_SPACINGS = 4.0
-#: Stiffness of the stabilisation term (see kernels.py), as a multiple of mu.
+#: Stiffness of the stabilisation term (see ``elasticity.py``), as a multiple of mu.
 STABILISATION = 0.5
 #: Rows of this many consecutive phyxels are interleaved on CUDA devices, so that a warp's
 #: threads read neighbour slot s of their rows from one contiguous run (coalesced).
 EDGE_STRIDE = 32
-#: Eigenvalues of A_i below this fraction of its largest are not inverted (regularised).
-RANK_TOLERANCE = 1e-3
 #: A refitted row may be as stiff as this percentile of the uncut rows (natural faces and
 #: edges included, which the measured substep already allows for) or as itself uncut.
 STIFFNESS_PERCENTILE = 90.0
-#: A phyxel carries its whole volume's stiffness while its pair weights sum to at least this
-#: many (or its uncut neighbour count, if smaller; a lattice corner has about 10, a face
-#: phyxel 16); below, its elastic volume shrinks in proportion (``compute_mls_matrices``).
-FULL_NEIGHBOURS = 6.0
-
-
-def hash_grid(count: int, device: str) -> wp.HashGrid:
-    """A hash grid for ``count`` points: about one cell per point, a power of two a side
-    (8 to 128). A build clears every cell, so a grid far larger than its points costs more
-    to build than to query (128^3 cells for a few hundred points: several times a 16^3
-    grid's build)."""
-    side = int(np.clip(2 ** np.ceil(np.log2(max(count, 1) ** (1 / 3))), 8, 128))
-    return wp.HashGrid(side, side, side, device=device)
-
-
-@dataclass
-class Neighbourhoods:
-    """Points near each query point: ``radii`` [m] (Q,), CSR ``offsets`` (Q+1,) int32 and
-    ``indices`` (E,) int32 into the searched points; device arrays."""
-
-    radii: wp.array
-    offsets: wp.array
-    indices: wp.array
-    counts: np.ndarray  # (Q,) host copy, for statistics
-
-
-def find_neighbourhoods(grid: wp.HashGrid, points: wp.array, queries: wp.array, k_min: int,
-                        r_max: float, scale: float, self_query: bool,
-                        device: str) -> Neighbourhoods:
-    """Adaptive neighbourhoods on the device: each query's radius is ``scale`` times the
-    distance that holds its ``k_min`` nearest points (capped at ``scale * r_max``), and its
-    row lists the points strictly inside that radius (itself excluded when ``self_query``)."""
-    if not 1 <= k_min <= MAX_SUPPORT_POINTS:
-        raise ValueError(f"k_min must be in [1, {MAX_SUPPORT_POINTS}], got {k_min}")
-    n = len(queries)
-    radii = wp.zeros(n, dtype=float, device=device)
-    counts = wp.zeros(n, dtype=wp.int32, device=device)
-    flag = int(self_query)
-    if n:
-        wp.launch(compute_support_radii, dim=n,
-                  inputs=[grid.id, points, queries, k_min, r_max, scale, flag],
-                  outputs=[radii], device=device)
-        wp.launch(count_neighbours, dim=n, inputs=[grid.id, points, queries, radii, flag],
-                  outputs=[counts], device=device)
-    host_counts = counts.numpy()
-    offsets_np = np.zeros(n + 1, np.int32)
-    np.cumsum(host_counts, out=offsets_np[1:])
-    offsets = wp.array(offsets_np, dtype=wp.int32, device=device)
-    indices = wp.zeros(max(int(offsets_np[-1]), 1), dtype=wp.int32, device=device)
-    if n:
-        wp.launch(fill_neighbours, dim=n, inputs=[grid.id, points, queries, radii, flag, offsets],
-                  outputs=[indices], device=device)
-    return Neighbourhoods(radii, offsets, indices, host_counts)
 
 
 def sliced_rows(counts: np.ndarray, stride: int) -> tuple[np.ndarray, int]:
@@ -132,8 +69,8 @@ class Model:
     left a phyxel few bonds, or a fit stiffer than most of the uncut body's and than its own
     uncut one: ``stiffness`` and ``stiffness_cap``, see ``compute_mls_matrices``) and
     ``radii`` (support h_i) [m] (N,) float, ``fixed`` (N,) int32. Neighbour rows in sliced
-    layout (``kernels.py``): ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``; per
-    edge slot (S,) ``neighbours`` and ``slot_owner`` (the phyxel whose row it is) int32,
+    layout (``mls_kernels.py``): ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``;
+    per edge slot (S,) ``neighbours`` and ``slot_owner`` (the phyxel whose row it is) int32,
     ``pair_weights`` float (1 = fully visible), ``d`` vec3 [1/m] and stabilisation weights
     ``c`` [1/m^2], with ``d_sum`` (N,) vec3 and the rest moments ``c_moment`` (N,) mat33
     and ``c_sum`` (N,) vec3 of ``c``. Reverse rows (the
@@ -260,19 +197,10 @@ class Model:
 
     def update_mls(self, rows: wp.array | None = None) -> None:
         """Recomputes A_i^-1, ``d``, ``c`` and ``elastic_volume`` from ``pair_weights`` (after
-        a cut changed them), for the rows flagged in ``rows`` (N,) int32, or all."""
-        if self.count:
-            flags = wp.zeros(0, dtype=wp.int32, device=self.device) if rows is None else rows
-            wp.launch(compute_mls_matrices, dim=self.count,
-                      inputs=[self.rest, self.radii, self.edge_base, self.degree,
-                              self.edge_stride, self.neighbours, self.pair_weights,
-                              RANK_TOLERANCE, self.volume, FULL_NEIGHBOURS, flags],
-                      outputs=[self.d, self.d_sum, self.c, self.c_moment, self.c_sum,
-                               self._basis, self.elastic_volume, self.stiffness,
-                               self.stiffness_cap, self._rest_stiffness], device=self.device)
-            wp.launch(copy_reverse_rows, dim=len(self.rev_edge),
-                      inputs=[self.rev_edge, self.d, self.c], outputs=[self.rev_d, self.rev_c],
-                      device=self.device)
+        a cut changed them), for the rows flagged in ``rows`` (N,) int32, or all
+        (``mls.fit_rows``)."""
+        flags = wp.zeros(0, dtype=wp.int32, device=self.device) if rows is None else rows
+        fit_rows(self, flags, self._basis, self._rest_stiffness)
 
     # counted when asked: a refit after a cut reads nothing back from the device
     @property

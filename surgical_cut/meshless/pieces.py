@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .launch import device_lanes
 from .model import Model, State
 
 __all__ = ["Pieces", "PieceStats", "RIGID_PHYXELS", "LABEL_LANES"]
@@ -47,20 +48,10 @@ class PieceStats:
 
 
 #: Threads a phyxel in ``spread_piece_labels``, by device: as in the gather of A x
-#: (``implicit.PRODUCT_LANES``), a GPU's threads are few at 100k phyxels and a row's 30
-#: bonds a long chain of reads for one, over the several rounds of a labelling; a CPU runs
-#: one thread anyway.
+#: (``implicit.solver.PRODUCT_LANES``), a GPU's threads are few at 100k phyxels and a row's
+#: 30 bonds a long chain of reads for one, over the several rounds of a labelling; a CPU
+#: runs one thread anyway.
 LABEL_LANES = {"cpu": 1, "cuda": 4}
-
-
-def device_lanes(table: dict[str, int], device, lanes: int | None) -> int:
-    """Threads a phyxel for a kernel in lanes: ``lanes``, or when None ``table``'s value for
-    the kind of ``device`` ("cpu" or "cuda"). Raises ValueError below 1."""
-    chosen = table["cuda" if wp.get_device(device).is_cuda else "cpu"] if lanes is None \
-        else int(lanes)
-    if chosen < 1:
-        raise ValueError(f"lanes must be at least 1, got {lanes!r}")
-    return chosen
 
 
 @wp.kernel

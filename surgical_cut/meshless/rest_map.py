@@ -7,7 +7,9 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .model import Model, State, hash_grid
+from .control import Control, ToolCapsule
+from .mls import hash_grid
+from .model import Model, State
 
 __all__ = ["RestMap", "REACH_SPACINGS"]
 
@@ -62,23 +64,23 @@ def map_to_rest(grid: wp.uint64, x: wp.array(dtype=wp.vec3), rest: wp.array(dtyp
 def release_pierced_tool(grid: wp.uint64, x: wp.array(dtype=wp.vec3),
                          rest: wp.array(dtype=wp.vec3), rigid: wp.array(dtype=wp.int32),
                          shape: wp.uint64, reach: float, soft: float,
-                         tool: wp.array(dtype=wp.vec3)):
-    """A tool whose blade tip at the frame's end (``tool[2]``), mapped to rest space, and the
-    point a contact radius up the blade from it both lie inside the body's initial surface
-    (``shape``, winding number) has pierced the tissue or stands in its own cut: its contact
-    radius (``tool[6][0]``) drops to 0 (see ``Control``)."""
-    radius = tool[6][0]
+                         tool: wp.array(dtype=ToolCapsule)):
+    """A tool whose blade tip at the frame's end (``tool[0].a_end``), mapped to rest space,
+    and the point a contact radius up the blade from it both lie inside the body's initial
+    surface (``shape``, winding number) has pierced the tissue or stands in its own cut: its
+    contact radius (``tool[0].radius``) drops to 0 (see ``Control``)."""
+    radius = tool[0].radius
     if radius <= 0.0:
         return
-    tip = compute_rest_point(grid, x, rest, rigid, tool[2], reach, soft)
-    axis = tool[3] - tool[2]
+    tip = compute_rest_point(grid, x, rest, rigid, tool[0].a_end, reach, soft)
+    axis = tool[0].b_end - tool[0].a_end
     up = tip
     if wp.length(axis) > 0.0:
         up = tip + radius * wp.normalize(axis)
     a = wp.mesh_query_point_sign_winding_number(shape, tip, 1.0e10, 2.0, 0.5)
     b = wp.mesh_query_point_sign_winding_number(shape, up, 1.0e10, 2.0, 0.5)
     if a.result and a.sign < 0.0 and b.result and b.sign < 0.0:
-        tool[6] = wp.vec3(0.0)
+        tool[0].radius = 0.0
 
 
 class RestMap:
@@ -116,7 +118,8 @@ class RestMap:
                   outputs=[self._out], device=m.device)
         return self._out[:n].numpy().astype(np.float64)
 
-    def release_pierced(self, state: State, rigid: wp.array, control, shape: wp.Mesh) -> None:
+    def release_pierced(self, state: State, rigid: wp.array, control: Control,
+                        shape: wp.Mesh) -> None:
         """Drops ``control``'s contact radius on the device when its blade tip is in the
         tissue (``release_pierced_tool``): the decision costs no copy."""
         m = self.model

@@ -1,5 +1,6 @@
-"""Plain-numpy oracles of the meshless kernels (``surgical_cut/meshless/kernels.py``), in
-float64, for tests and benches only. Same conventions as the kernels' module docstring."""
+"""Plain-numpy oracles of the meshless kernels (``surgical_cut/meshless/``), in float64, for
+tests and benches only. Same conventions as the docstrings of ``mls_kernels.py`` and
+``elasticity.py``."""
 
 from __future__ import annotations
 

@@ -5,9 +5,10 @@ Starts ``surgical_cut_node`` on a scene, waits for its first surface, runs
 pose, stops it with SIGINT and writes into ``--out``: ``surface.png`` (the last
 ``tissue/surface`` Marker received over DDS, rendered: the tissue on the left, the walls of
 the cuts alone on the right), ``timing.json`` (the node's whole-run stage timings),
-``timing.txt`` (the same as a table) and ``session/`` (the node's session bag: every pose it
+``timing.txt`` (the same as a table), ``session/`` (the node's session bag: every pose it
 received and everything it published; ``surgical_cut_replay`` drives a node with it again,
-to the same surface: the node runs its frames on the poses' stamps).
+to the same surface: the node runs its frames on the poses' stamps) and ``session.gif`` (an
+animation of the session's surfaces, rendered from that bag; ``--no-animation`` skips it).
 Exits 0 on success, 2 for a bad scene or arguments, 1 when a process fails.
 """
 
@@ -43,6 +44,8 @@ def _arguments(argv):
     ap.add_argument("--rate", type=float, default=1000.0, help="tool pose rate [Hz]")
     ap.add_argument("--frame-rate", type=float, default=60.0, help="simulation frames/s")
     ap.add_argument("--out", default="output/demo", help="output folder")
+    ap.add_argument("--no-animation", action="store_true",
+                    help="do not write session.gif (the session's surfaces, animated)")
     return ap.parse_args(argv)
 
 
@@ -109,19 +112,13 @@ class _Listener:
 
     def picture(self) -> np.ndarray:
         """The tissue (left) and the cut walls alone (right), as the node coloured them."""
-        from rclpy.serialization import deserialize_message
-        from visualization_msgs.msg import Marker
-
         from surgical_cut.render import render_surface
 
+        from .animation import marker_surface
         from .node import CUT_RGBA, TISSUE_RGBA
 
-        m = deserialize_message(self.marker, Marker)
-        points = np.array([(p.x, p.y, p.z) for p in m.points], dtype=np.float64).reshape(-1, 3)
-        rgb = np.array([(c.r, c.g, c.b) for c in m.colors], dtype=np.float64).reshape(-1, 3)
+        points, face_rgb = marker_surface(self.marker)
         tris = np.arange(len(points)).reshape(-1, 3)
-        face_rgb = rgb.reshape(-1, 3, 3).mean(axis=1) if len(rgb) else \
-            np.tile(TISSUE_RGBA[:3], (len(tris), 1))
         wall = np.linalg.norm(face_rgb - CUT_RGBA[:3], axis=1) < \
             np.linalg.norm(face_rgb - TISSUE_RGBA[:3], axis=1)
         left = render_surface(points, tris, width=800, height=560, face_rgb=face_rgb)
@@ -158,6 +155,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     summary_path = out / "timing.json"
     summary_path.unlink(missing_ok=True)
+    gif_path = out / "session.gif"
+    gif_path.unlink(missing_ok=True)  # the last run's: only this run's session is shown
     session = out / "session"
     shutil.rmtree(session, ignore_errors=True)  # the last run's bag: a new one replaces it
     # keep the demo's DDS traffic on this machine unless the user asked otherwise
@@ -169,9 +168,9 @@ def main(argv=None) -> int:
                 "-p", "frame_clock:=stamps", "-p", f"record_bag:={session}",
                 "-p", "diagnostics_period:=0.5"]
     tool_cmd = [sys.executable, "-m", "surgical_cut.ros.fake_tool", "--ros-args",
-                "-p", f"scene:={Path(args.scene).resolve()}", "-p", f"trajectory:={args.trajectory}",
-                "-p", f"duration:={args.duration}", "-p", f"speed:={args.speed}",
-                "-p", f"rate:={args.rate}"]
+                "-p", f"scene:={Path(args.scene).resolve()}",
+                "-p", f"trajectory:={args.trajectory}", "-p", f"duration:={args.duration}",
+                "-p", f"speed:={args.speed}", "-p", f"rate:={args.rate}"]
     listener = _Listener()
     node = subprocess.Popen(node_cmd)
     tool = None
@@ -202,11 +201,20 @@ def main(argv=None) -> int:
         from surgical_cut.render import save_png
 
         png = save_png(listener.picture(), out / "surface.png")
+        written = [png]
+        if not args.no_animation:
+            from .animation import animate_session
+
+            try:
+                written.append(animate_session(session, gif_path)[0])
+            except ValueError as exc:
+                print(f"surgical_cut_demo: error: the animation: {exc}", file=sys.stderr)
+                return 1
         summary = json.loads(summary_path.read_text())
         table = _table(summary)
         (out / "timing.txt").write_text(table)
-        print(table + f"\nsurgical_cut_demo: wrote {png}, {summary_path}, {out / 'timing.txt'}, "
-                      f"{session}/")
+        written += [summary_path, out / "timing.txt", f"{session}/"]
+        print(table + "\nsurgical_cut_demo: wrote " + ", ".join(map(str, written)))
         return 0
     finally:
         for proc in (tool, node):

@@ -38,15 +38,15 @@ from surgical_cut.simulation import STAGES
 from surgical_cut.stamp_frames import StampFrames
 from surgical_cut.timing import summarize
 from surgical_cut.transforms import RigidTransform
+from surgical_cut.viewers import FoxgloveView
+from surgical_cut.viewers.style import CUT_RGBA, TISSUE_RGBA, blade_segment, tool_state
 
 from .bag import BagWriter
 from .console import run_node
 from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS, TOOL_QOS, WRENCH_QOS
 from .surface_output import SurfaceFrame, SurfaceOutput
-from .tool_markers import blade_segment, force_marker, status_text, tool_markers, tool_state
+from .tool_markers import force_marker, status_text, tool_markers
 
-TISSUE_RGBA = (0.86, 0.48, 0.44, 1.0)
-CUT_RGBA = (0.55, 0.10, 0.12, 1.0)  # vertices of cut walls, so RViz shows where it was cut
 #: Stages in order: the simulation's, then the output thread's (per surface published), then
 #: the whole frame (the simulation's stages and the frame's own work, not the output's).
 FRAME_STAGES = STAGES + ("encode", "publish", "frame")
@@ -111,6 +111,12 @@ def _optional_text(name: str):
     def check(value) -> str | None:
         return None if isinstance(value, str) else f"{name} must be a string, got {value!r}"
     return check
+
+
+def _check_port(value) -> str | None:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 65535:
+        return f"foxglove_port must be an integer in [0, 65535] (0: off), got {value!r}"
+    return None
 
 
 def _check_device(value) -> str | None:
@@ -180,6 +186,12 @@ class SurgicalCutNode(Node):
             ("frame_clock", "wall", True,
              "wall: frames at frame_rate of wall time; stamps: frames of 1/frame_rate of the "
              "poses' stamps (exact replays)", _choice("frame_clock", FRAME_CLOCKS)),
+            ("foxglove_port", 0, True,
+             "Port of a Foxglove WebSocket server showing tissue, tool, force and timings "
+             "(needs foxglove-sdk); 0: none", _check_port),
+            ("foxglove_host", "127.0.0.1", True,
+             "Address the Foxglove server binds (0.0.0.0: every interface)",
+             _text("foxglove_host")),
             ("record_bag", "", True,
              "If set, the node's inputs and outputs are recorded into this new bag folder",
              _optional_text("record_bag")),
@@ -263,6 +275,15 @@ class SurgicalCutNode(Node):
             f"{self.scene.source} on {self.sim.device}, {len(self.sim.surface()[1])} "
             f"surface triangles, {self.frame_rate:g} frames/s; poses on "
             f"{self.resolve_topic_name(p['pose_topic'])}")
+        self.foxglove = None
+        if p["foxglove_port"]:
+            try:
+                self.foxglove = FoxgloveView(port=p["foxglove_port"], host=p["foxglove_host"],
+                                             frame_id=self.frame_id)
+            except RuntimeError as exc:  # no SDK, or the port is taken
+                raise ParameterValueError(f"foxglove_port: {exc}") from None
+            self.foxglove.show_surface(*self.sim.surface(), self.sim.cut_walls())  # rest shape
+            self.get_logger().info(f"Foxglove view on {self.foxglove.url}")
         self.output = SurfaceOutput(
             lambda data: self._publish(self.surface_pub, data),
             lambda data: self._publish(self.mesh_pub, data), self.frame_id, TISSUE_RGBA,
@@ -453,6 +474,9 @@ class SurgicalCutNode(Node):
         if self.sim.tool_pose is not None:
             self._publish_tool(stats)
         timings["frame"] = self._stopwatch() - start
+        if self.foxglove is not None:
+            self.foxglove.show_simulation(self.sim, stats, stamp_ns=self._surface_stamp_ns,
+                                          timings=timings)
         self.frames += 1
         self._window_frames += 1
         self._window_missed += timings["frame"] > 1.0 / self.frame_rate
@@ -625,9 +649,13 @@ class SurgicalCutNode(Node):
             path.write_text(json.dumps(self.timing_summary(), indent=2) + "\n")
         if self.bag is not None:
             self.bag.close()
+        if self.foxglove is not None:
+            self.foxglove.close()
 
     def destroy_node(self) -> None:
         self.output.close()
+        if self.foxglove is not None:
+            self.foxglove.close()
         super().destroy_node()
 
 

@@ -8,40 +8,14 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker, MarkerArray
 
-from surgical_cut.quaternions import quat_to_matrix, shortest_arc
-from surgical_cut.simulation import FrameStats, ToolPose
+from surgical_cut.quaternions import shortest_arc
+from surgical_cut.viewers.style import (CAPSULE_ALPHA, FORCE_ARROW_M_PER_N, FORCE_RGBA,
+                                        LINE_WIDTH, STATE_RGBA, TOOL_STATES)
 
-__all__ = ["TOOL_STATES", "STATE_RGBA", "FORCE_ARROW_M_PER_N", "tool_state", "blade_segment",
-           "tool_markers", "force_marker", "status_text"]
+__all__ = ["tool_markers", "force_marker", "status_text"]
 
-TOOL_STATES = ("free", "pushing", "cutting")
-#: The tool's colour by state: grey in the air, blue where it pushes, orange where it cuts.
-STATE_RGBA = {"free": (0.75, 0.75, 0.75, 1.0), "pushing": (0.2, 0.55, 1.0, 1.0),
-              "cutting": (1.0, 0.35, 0.1, 1.0)}
-#: The force arrow's length per newton of contact force [m/N]: 1 N draws 50 mm.
-FORCE_ARROW_M_PER_N = 0.05
-#: The blade's line width and the force arrow's shaft diameter [m].
-LINE_WIDTH = 0.0005
 #: The status text's height [m].
 TEXT_HEIGHT = 0.004
-
-
-def tool_state(stats: FrameStats) -> str:
-    """``cutting`` when the frame's sweep crossed grid edges of the body, ``pushing`` when the
-    tissue pushed back on the tool (a contact force), else ``free``."""
-    if stats.cut is not None and stats.cut.new_edges + stats.cut.already_cut > 0:
-        return "cutting"
-    if stats.solver is not None and stats.solver.force is not None and \
-            np.linalg.norm(stats.solver.force) > 0:
-        return "pushing"
-    return "free"
-
-
-def blade_segment(pose: ToolPose, blade_start, blade_end) -> np.ndarray:
-    """The blade's ends in the tissue frame [m] (2, 3), for a tool pose and the blade's ends
-    in the tool frame [m] (3,)."""
-    ends = np.array([blade_start, blade_end], np.float64)
-    return pose.position + ends @ quat_to_matrix(pose.quat_xyzw).T
 
 
 def _marker(kind: int, ns: str, stamp_ns: int, frame_id: str, rgba) -> Marker:
@@ -61,10 +35,10 @@ def _point(p) -> Point:
 def tool_markers(blade: np.ndarray, shaft_radius: float, state: str, *, stamp_ns: int,
                  frame_id: str) -> MarkerArray:
     """The blade (a line, namespace ``blade``) and the shaft's contact capsule around it (a
-    translucent cylinder, ``capsule``), coloured by ``state`` (``TOOL_STATES``).
+    translucent cylinder, ``capsule``), coloured by ``state`` (``style.TOOL_STATES``).
 
     Args:
-        blade: the blade's ends [m] (2, 3), tissue frame (``blade_segment``).
+        blade: the blade's ends [m] (2, 3), tissue frame (``style.blade_segment``).
         shaft_radius: the capsule's radius [m].
     """
     if state not in STATE_RGBA:
@@ -73,7 +47,7 @@ def tool_markers(blade: np.ndarray, shaft_radius: float, state: str, *, stamp_ns
     line = _marker(Marker.LINE_LIST, "blade", stamp_ns, frame_id, rgba)
     line.scale.x = LINE_WIDTH
     line.points = [_point(blade[0]), _point(blade[1])]
-    capsule = _marker(Marker.CYLINDER, "capsule", stamp_ns, frame_id, rgba[:3] + (0.35,))
+    capsule = _marker(Marker.CYLINDER, "capsule", stamp_ns, frame_id, rgba[:3] + (CAPSULE_ALPHA,))
     axis = blade[1] - blade[0]
     length = float(np.linalg.norm(axis))
     centre = 0.5 * (blade[0] + blade[1])
@@ -91,7 +65,7 @@ def force_marker(tip: np.ndarray, force: np.ndarray, *, stamp_ns: int,
     """The contact force [N] (3,) on the tool as an arrow from its tip [m] (3,),
     ``FORCE_ARROW_M_PER_N`` long per newton; deleted (``Marker.DELETE``) while there is
     none."""
-    arrow = _marker(Marker.ARROW, "force", stamp_ns, frame_id, (1.0, 0.85, 0.1, 1.0))
+    arrow = _marker(Marker.ARROW, "force", stamp_ns, frame_id, FORCE_RGBA)
     f = np.asarray(force, np.float64)
     if not np.linalg.norm(f) > 0:
         arrow.action = Marker.DELETE
