@@ -21,6 +21,7 @@
   <exec_depend>python3-pil</exec_depend>
   <exec_depend>python3-trimesh</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <!-- warp-lang has no rosdep key; install it with pip (constraints.txt pins it). -->
 
   <test_depend>python3-pytest</test_depend>

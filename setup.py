@@ -27,11 +27,12 @@ setup(
     extras_require={
         # rclpy and the messages come from a ROS install in a colcon workspace, from PyPI wheels
         # in the venv that scripts/bootstrap makes.
-        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces", "rosbags"],
+        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces", "rosbags", "tqdm"],
         "test": [
             "ros-jazzy-rclpy[fastrtps]",
             "ros-jazzy-common-interfaces",
             "rosbags",
+            "tqdm",
             "mcap",
             "pytest",
             "pytest-timeout",

@@ -10,7 +10,8 @@ only once the node has answered the last pose on ``ack_topic`` (or ``ACK_TIMEOUT
 passed), so that a best-effort node still takes the last poses from this process.
 
 The stored CDR bytes are published as they are, so the node meets the same input, bad
-poses included. Exits 0 once every pose is out, 2 for unusable parameters or bag.
+poses included. A progress bar on a terminal's stderr counts the poses out. Exits 0 once
+every pose is out, 2 for unusable parameters or bag.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import time
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
+from tqdm import tqdm
 
 from msg_adapters import POSE_DECODERS
 
@@ -94,17 +96,19 @@ class ReplayNode(Node):
                 and time.monotonic() < deadline and not stopped():
             time.sleep(0.01)
         time.sleep(MATCH_SETTLE_S)
-        if self.fast:
-            self._run_fast(stopped)
-        else:
-            self._run_timed(stopped)
+        with tqdm(total=len(self.messages), unit="pose", disable=None,
+                  desc=f"replaying {self.publisher.topic_name}") as progress:
+            if self.fast:
+                self._run_fast(stopped, progress)
+            else:
+                self._run_timed(stopped, progress)
             # a best-effort node acknowledges nothing: stay up until it has the last pose
             if self.answers.answerers():
                 self._wait_for_answer(self.messages, stopped)
         self.publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
         return self.published
 
-    def _run_timed(self, stopped) -> None:
+    def _run_timed(self, stopped, progress: tqdm) -> None:
         first, start = self.messages[0][0], time.monotonic()
         for stamp, data in self.messages:
             if stopped():
@@ -114,13 +118,15 @@ class ReplayNode(Node):
                 time.sleep(delay)
             self.publisher.publish(data)
             self.published += 1
+            progress.update()
 
-    def _run_fast(self, stopped) -> None:
+    def _run_fast(self, stopped, progress: tqdm) -> None:
         for begin in range(0, len(self.messages), self.batch):
             batch = self.messages[begin:begin + self.batch]
             for _, data in batch:
                 self.publisher.publish(data)
             self.published += len(batch)
+            progress.update(len(batch))
             self._wait_for_answer(batch, stopped)
             if stopped():
                 return
