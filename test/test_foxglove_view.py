@@ -332,3 +332,26 @@ def test_the_layout_shows_what_the_view_serves():
         return [node] if isinstance(node, str) else leaves(node["first"]) + \
             leaves(node["second"])
     assert sorted(leaves(layout["layout"])) == sorted(panels)
+
+
+def test_the_node_serves_the_view_by_a_parameter_and_refuses_a_taken_port(
+        make_node, coarse_scene, view, client):
+    from surgical_cut.ros.node import ParameterValueError
+
+    with socket.socket() as s:  # a port free now, for the node's own server
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    node = make_node(device="cpu", scene=str(coarse_scene), foxglove_port=port)
+    assert node.foxglove is not None and node.foxglove.port == port
+    with connect(node.foxglove.url, subprotocols=[SUBPROTOCOL], max_size=None,
+                 open_timeout=DEADLINE_S) as ws:
+        node_client = Client(ws)
+        node_client.wait(lambda: {"/tissue/scene", "/timings"} <= set(node_client.channels),
+                         "the node's channels")
+        node_client.subscribe("/tissue/scene")
+        node_client.wait(lambda: node_client.messages["/tissue/scene"],
+                         "the node's rest surface")
+        (prim,) = node_client.messages["/tissue/scene"][0].entities[0].triangles
+        assert len(prim.indices) == 3 * len(node.sim.surface()[1])
+    with pytest.raises(ParameterValueError, match="foxglove_port"):
+        make_node(device="cpu", scene=str(coarse_scene), foxglove_port=view.port)  # taken
