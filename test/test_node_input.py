@@ -2,10 +2,12 @@
 lost poses, the stamps frame clock and the wrench that answers each pose."""
 
 import math
+import time
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import serialize_message
 
 from surgical_cut.ros.node import ParameterValueError
@@ -159,13 +161,29 @@ def test_record_bag_refuses_an_existing_folder(make_node, base, tmp_path):
         make_node(**base, record_bag=str(tmp_path))
 
 
-def test_wrench_rate_sends_the_latest_wrench_at_that_rate(make_node, base, spin_until):
+def test_wrench_rate_sends_the_latest_wrench_at_that_rate(make_node, base, spin_until,
+                                                         rclpy_context):
     node = make_node(**base, wrench_rate=50.0)
-    _send(node, _pose(7 * MS))
-    _send(node, _pose(8 * MS))
-    assert node.wrenches == 0  # nothing per pose
-    spin_until(node, lambda: False, 0.5)
-    assert 10 <= node.wrenches <= 30  # 50 Hz for 0.5 s, whatever frames ran between
+    checker = __import__("rclpy").create_node("checker", context=rclpy_context)
+    got = []
+    sub = checker.create_subscription(WrenchStamped, "tool/servo_cf", got.append, WRENCH_QOS)
+    try:
+        assert spin_until(checker, lambda: node.wrench_pub.get_subscription_count() > 0 and
+                          sub.get_publisher_count() > 0, 10.0)
+        _send(node, _pose(7 * MS))
+        _send(node, _pose(8 * MS))
+        assert node.wrenches == 0  # nothing per pose
+        assert node.wrench_timer.timer_period_ns == 20_000_000  # 50 Hz
+        executor = SingleThreadedExecutor(context=rclpy_context)  # the node and the checker
+        executor.add_node(node)
+        executor.add_node(checker)
+        deadline = time.monotonic() + 10.0
+        while len(got) < 5 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
+        assert len(got) >= 5 and {w.header.stamp.nanosec for w in got} == {8 * MS}  # latest
+    finally:
+        checker.destroy_node()
 
 
 def test_two_publishers_on_the_pose_topic_warn_and_their_numbers_count_no_loss(

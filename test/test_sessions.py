@@ -216,7 +216,7 @@ def test_a_signal_leaves_a_complete_bag_with_every_message_received(
             history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE))
         assert spin_until(node, lambda: pub.get_subscription_count() > 0 or
                           recorder.poll() is not None, STARTUP_S), recorder.stderr.read()
-        time.sleep(0.3)
+        # reliable, keep all: what the recorder's reader has not acknowledged is sent again
         msg, n = PoseStamped(), 3000
         for k in range(n):
             msg.header.stamp.nanosec = k + 1
@@ -287,8 +287,9 @@ def test_burst_of_10k_poses_is_counted_and_survived(rclpy_context, ros_env, proc
         # in transit shows only when the stream goes on: one more pose, after a pause. Best
         # effort may lose that one too (a CI run did, its sockets still full of the burst),
         # so until one is seen; each lost one then shows as a gap before the next.
-        for k in range(5):
-            time.sleep(1.0)
+        for k in range(5):  # each after the node has taken what came and found it silent
+            checker.wait(lambda: checker.status.get("stream") == "stale" and
+                         checker.status.get("poses_queued") == "0", 30.0, "the node", [node])
             msg.header.stamp.sec, msg.header.stamp.nanosec = 2 + k, 0
             pub.publish(msg)
             n += 1

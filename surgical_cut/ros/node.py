@@ -249,8 +249,10 @@ class SurgicalCutNode(Node):
         self._frames = StampFrames(self._period_ns(), max_gap_ns=int(self.stale_timeout * 1e9))
         self._frame_timer = self._create_frame_timer()
         self.wrench_rate = float(p["wrench_rate"])
-        if self.wrench_rate > 0:
-            self.create_timer(1.0 / self.wrench_rate, self._publish_latest_wrench)
+        #: the timer that sends the latest wrench at ``wrench_rate`` (None: one per pose)
+        self.wrench_timer = self.create_timer(1.0 / self.wrench_rate,
+                                              self._publish_latest_wrench) \
+            if self.wrench_rate > 0 else None
         self.create_timer(float(p["diagnostics_period"]), self.publish_diagnostics)
         self._last_pose_ns: int | None = None  # stamp of the newest accepted pose
         self._surface_stamp_ns: int | None = None  # ... of those the simulation has taken
