@@ -123,6 +123,23 @@ def coarse_scene(tmp_path):
 
 
 @pytest.fixture
+def still_scene(tmp_path):
+    """The default scene with coarse phyxels, heavy damping and no gravity: a body at rest
+    that only the blade changes, and that comes to rest soon after the tool leaves."""
+    import yaml
+
+    from surgical_cut import default_scene_path
+
+    scene = yaml.safe_load(default_scene_path().read_text())
+    scene["resolution"]["phyxel_spacing"] = 0.01
+    scene["material"]["damping"] = 60.0
+    scene["gravity"] = [0.0, 0.0, 0.0]
+    path = tmp_path / "still_scene.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    return path
+
+
+@pytest.fixture
 def make_node(rclpy_context):
     """Builds SurgicalCutNode in this process with parameter overrides (and its
     ``stopwatch`` test hook); destroys them all."""

@@ -34,23 +34,15 @@ def _double(name, value):
 
 
 def test_fake_tool_drives_node_and_a_client_receives_the_surface(
-        rclpy_context, ros_env, processes, spin_until, tmp_path):
+        rclpy_context, ros_env, processes, spin_until, tmp_path, still_scene):
     import rclpy
 
-    import yaml
-
     summary = tmp_path / "timing.json"
-    # the default scene with coarse phyxels, heavy damping and no gravity: the body comes to
-    # rest soon after the tool leaves, so the last Marker and Mesh show the same surface
-    scene = yaml.safe_load(default_scene_path().read_text())
-    scene["resolution"]["phyxel_spacing"] = 0.01
-    scene["material"]["damping"] = 60.0
-    scene["gravity"] = [0.0, 0.0, 0.0]
-    scene_file = tmp_path / "scene.yaml"
-    scene_file.write_text(yaml.safe_dump(scene))
+    # the body comes to rest soon after the tool leaves: the last Marker and Mesh show the
+    # same surface
     node_proc = processes("surgical_cut.ros.node", {"device": "cpu", "diagnostics_period": 0.5,
                                                    "summary_file": summary,
-                                                   "scene": scene_file}, env=ros_env)
+                                                   "scene": still_scene}, env=ros_env)
     client = rclpy.create_node("checker", context=rclpy_context)
     got = {"surface": None, "mesh": None, "diagnostics": []}
     client.create_subscription(Marker, "tissue/surface",

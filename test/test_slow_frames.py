@@ -5,27 +5,12 @@ whether its frames come fast or slow."""
 import time
 
 import numpy as np
-import pytest
 import trimesh
-import yaml
 
-from surgical_cut import Simulation, default_scene_path, load_scene
+from surgical_cut import Simulation, load_scene
 from surgical_cut.trajectories import make_trajectory
 
 SLOWDOWN = 5  # frame periods a slowed frame takes
-
-
-@pytest.fixture
-def still_scene(tmp_path):
-    """The default scene with coarse phyxels, heavy damping and no gravity: a body at rest
-    that only the blade changes."""
-    scene = yaml.safe_load(default_scene_path().read_text())
-    scene["resolution"]["phyxel_spacing"] = 0.01
-    scene["material"]["damping"] = 60.0
-    scene["gravity"] = [0.0, 0.0, 0.0]
-    path = tmp_path / "still_scene.yaml"
-    path.write_text(yaml.safe_dump(scene))
-    return path
 
 
 def test_frames_of_five_periods_take_every_pose_of_a_1khz_stream(
