@@ -473,8 +473,10 @@ class SurgicalCutNode(Node):
             self._cut_totals["cut_edges_already_cut"] += stats.cut.already_cut
         if stats.surface_changed:
             self.publish_surface()
-        if self.sim.tool_pose is not None:
-            self._publish_tool(stats)
+        if self.sim.tool_pose is not None and (self.bag is not None or
+                                               self.tool_pub.get_subscription_count() or
+                                               self.force_pub.get_subscription_count()):
+            self._publish_tool(stats)  # built only for a listener or the session bag
         timings["frame"] = self._stopwatch() - start
         if self.foxglove is not None:
             self.foxglove.show_simulation(self.sim, stats, stamp_ns=self._surface_stamp_ns,

@@ -21,6 +21,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from msg_adapters import encode_marker_triangles, encode_mesh
+from surgical_cut.viewers.style import vertex_colors
 
 __all__ = ["SurfaceOutput", "SurfaceFrame"]
 
@@ -123,8 +124,8 @@ class SurfaceOutput:
 
     def _publish(self, frame: SurfaceFrame) -> tuple[float, float]:
         t0 = time.perf_counter()
-        colors = np.tile(np.float32(self.rgba), (len(frame.vertices), 1))
-        colors[frame.triangles[frame.walls].ravel()] = self.wall_rgba
+        colors = vertex_colors(len(frame.vertices), frame.triangles, frame.walls, self.rgba,
+                               self.wall_rgba)
         marker = encode_marker_triangles(frame.vertices, frame.triangles,
                                          stamp_ns=frame.stamp_ns, frame_id=self.frame_id,
                                          ns="surgical_cut", color_rgba=self.rgba,

@@ -53,10 +53,11 @@ def blade_segment(pose: ToolPose, blade_start, blade_end) -> np.ndarray:
     return pose.position + ends @ quat_to_matrix(pose.quat_xyzw).T
 
 
-def vertex_colors(n_vertices: int, triangles: np.ndarray, walls: np.ndarray) -> np.ndarray:
-    """Per-vertex RGBA (V, 4) float32: ``TISSUE_RGBA``, and ``CUT_RGBA`` on every vertex of a
-    wall triangle (``triangles`` (T, 3), ``walls`` (T,) bool; the walls of a cut have their
-    own vertices, so the colours do not bleed onto the tissue's surface)."""
-    colors = np.tile(np.float32(TISSUE_RGBA), (n_vertices, 1))
-    colors[np.asarray(triangles)[np.asarray(walls, bool)].ravel()] = np.float32(CUT_RGBA)
+def vertex_colors(n_vertices: int, triangles: np.ndarray, walls: np.ndarray,
+                  rgba=TISSUE_RGBA, wall_rgba=CUT_RGBA) -> np.ndarray:
+    """Per-vertex RGBA (V, 4) float32: ``rgba``, and ``wall_rgba`` on every vertex of a wall
+    triangle (``triangles`` (T, 3), ``walls`` (T,) bool; the walls of a cut have their own
+    vertices, so the colours do not bleed onto the tissue's surface)."""
+    colors = np.tile(np.float32(rgba), (n_vertices, 1))
+    colors[np.asarray(triangles)[np.asarray(walls, bool)].ravel()] = np.float32(wall_rgba)
     return colors
