@@ -30,7 +30,19 @@ __all__ = [
     "Tool",
     "load_scene",
     "default_scene_path",
+    "DEFAULT_FRACTURE_TOUGHNESS",
+    "DEFAULT_BLADE_FRICTION",
+    "DEFAULT_BLADE_THICKNESS",
 ]
+
+#: [J/m^2] the middle of the fracture toughness measured cutting porcine liver with a blade,
+#: 163 to 225 J/m^2 (Chanthasopeephan, Desai and Lau, IEEE TBME 2007)
+DEFAULT_FRACTURE_TOUGHNESS = 190.0
+#: [-] Coulomb friction of a steel blade's sides on wet tissue: an assumption, to be measured
+#: for a given tool (lubricated steel on soft tissue is commonly put at 0.1 to 0.4)
+DEFAULT_BLADE_FRICTION = 0.2
+#: [m] a scalpel blade (a #10 blade is about 0.4 mm thick)
+DEFAULT_BLADE_THICKNESS = 0.0004
 
 
 class SceneError(ValueError):
@@ -114,13 +126,16 @@ class Plasticity:
 @dataclass(frozen=True)
 class Material:
     """Isotropic material: ``youngs_modulus`` [Pa], ``poisson_ratio`` [-], ``density``
-    [kg/m^3], ``damping`` [1/s] (mass-proportional); ``plasticity`` None for purely elastic."""
+    [kg/m^3], ``damping`` [1/s] (mass-proportional); ``plasticity`` None for purely elastic;
+    ``fracture_toughness`` [J/m^2], the work a cut takes per area of new cut (the blade's
+    force of cutting, ``surgical_cut.haptics.cutting``)."""
 
     youngs_modulus: float
     poisson_ratio: float
     density: float
     damping: float
     plasticity: Plasticity | None = None
+    fracture_toughness: float = DEFAULT_FRACTURE_TOUGHNESS
 
     @property
     def lame(self) -> tuple[float, float]:
@@ -150,11 +165,15 @@ class FixedRegion:
 
 @dataclass(frozen=True)
 class Tool:
-    """Blade segment [m] in the tool frame, ``blade_start``/``blade_end`` (3,); shaft radius [m]."""
+    """Blade segment [m] in the tool frame, ``blade_start``/``blade_end`` (3,); shaft radius
+    [m]; ``friction`` [-], the Coulomb coefficient between the blade's sides and the tissue;
+    ``blade_thickness`` [m], what the sides of a cut close on."""
 
     blade_start: tuple[float, float, float]
     blade_end: tuple[float, float, float]
     shaft_radius: float
+    friction: float = DEFAULT_BLADE_FRICTION
+    blade_thickness: float = DEFAULT_BLADE_THICKNESS
 
 
 @dataclass(frozen=True)
@@ -341,7 +360,8 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
 
     mat = _mapping(top["material"], "material", {"youngs_modulus": True, "poisson_ratio": True,
                                                  "density": True, "damping": False,
-                                                 "plasticity": False})
+                                                 "plasticity": False,
+                                                 "fracture_toughness": False})
     material = Material(
         youngs_modulus=_positive(mat["youngs_modulus"], "material.youngs_modulus"),
         poisson_ratio=_number(mat["poisson_ratio"], "material.poisson_ratio", low=-1.0,
@@ -349,6 +369,8 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
         density=_positive(mat["density"], "material.density"),
         damping=_number(mat.get("damping", 0.0), "material.damping", low=0.0),
         plasticity=_plasticity(mat["plasticity"]) if "plasticity" in mat else None,
+        fracture_toughness=_number(mat.get("fracture_toughness", DEFAULT_FRACTURE_TOUGHNESS),
+                                   "material.fracture_toughness", low=0.0),
     )
 
     res = _mapping(top["resolution"], "resolution", {"phyxel_spacing": True, "grid_cell": True})
@@ -379,13 +401,17 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
 
     gravity = _vec3(top.get("gravity", [0.0, 0.0, -9.81]), "gravity")
 
-    t = _mapping(top["tool"], "tool", {"blade": True, "shaft_radius": True})
+    t = _mapping(top["tool"], "tool", {"blade": True, "shaft_radius": True, "friction": False,
+                                       "blade_thickness": False})
     blade = _mapping(t["blade"], "tool.blade", {"start": True, "end": True})
     blade_start = _vec3(blade["start"], "tool.blade.start")
     blade_end = _vec3(blade["end"], "tool.blade.end")
     if np.allclose(blade_start, blade_end):
         raise SceneError("tool.blade.end", list(blade_end), "the blade must have a length > 0")
-    tool = Tool(blade_start, blade_end, _positive(t["shaft_radius"], "tool.shaft_radius"))
+    tool = Tool(blade_start, blade_end, _positive(t["shaft_radius"], "tool.shaft_radius"),
+                _number(t.get("friction", DEFAULT_BLADE_FRICTION), "tool.friction", low=0.0),
+                _positive(t.get("blade_thickness", DEFAULT_BLADE_THICKNESS),
+                          "tool.blade_thickness"))
 
     occ = _mapping(top.get("occlusion", {}), "occlusion", {"samples_per_side": False})
     samples = occ.get("samples_per_side", 16)

@@ -34,6 +34,8 @@ import numpy as np
 from .cut_surface import CutSurface
 from .cutting.sweep import blade_stations, strip_triangles
 from .devices import resolve_device
+from .haptics.cutting import cutting_limits
+from .haptics.local_model import LocalModel
 from .meshless import Control, ElasticBody, SubstepStats
 from .meshless.pieces import PieceStats
 from .occlusion import OcclusionStats
@@ -213,6 +215,8 @@ class Simulation:
             with timer("surface"):
                 self.cut_surface.follow()
         self._wrench = (stats.solver.force, stats.solver.torque)
+        with timer("haptics"):
+            self._local = self._local_model(stats)
         stats.surface_changed = self.cut_surface.take_changed()
         self.time += dt
         self.frame += 1
@@ -324,7 +328,36 @@ class Simulation:
         with timer("cut"):
             stats.cut = self.cut_surface.cut(rest)
 
+    def _local_model(self, stats: FrameStats) -> LocalModel:
+        """The frame's contact and cut for the haptic loop (``LocalModel``): the frame's
+        force at its last tool pose, the tissue's stiffness along it when the tissue pushed
+        the tool, and how deep the blade's rest-space image stands in the tissue."""
+        if self.tool_pose is None:
+            return LocalModel()
+        force, torque = self._wrench
+        size = float(np.linalg.norm(force))
+        normal, stiffness = np.zeros(3), 0.0
+        if stats.solver.contacts and size > 0.0:
+            normal = force / size
+            stiffness = self.body.contact_stiffness(normal)
+        tool = self.scene.tool
+        rotation = quat_to_matrix(self.tool_pose.quat_xyzw)
+        axis = rotation @ (np.asarray(tool.blade_end) - np.asarray(tool.blade_start))
+        length = float(np.linalg.norm(axis))
+        depth = 0.0
+        if self._blade_rest is not None:
+            depth = length * float(self.cut_surface.cubes.inside(self._blade_rest).mean())
+        cut_limit, slide_limit = cutting_limits(self.scene, depth)
+        return LocalModel(self.tool_pose.stamp, self.tool_pose.position.copy(), force.copy(),
+                          torque.copy(), normal, stiffness, axis / length, depth, cut_limit,
+                          slide_limit)
+
     # -- output ------------------------------------------------------------------------------
+
+    def local_model(self) -> LocalModel:
+        """The last frame's contact and cut, for a haptic loop between frames
+        (``surgical_cut.haptics``): tissue frame."""
+        return self._local
 
     def surface(self) -> tuple[np.ndarray, np.ndarray]:
         """The current tissue surface, tissue frame.
@@ -404,6 +437,7 @@ class Simulation:
         self.tool_pose: ToolPose | None = None
         self._blade_rest: np.ndarray | None = None  # the last sweep's end, rest space
         self._wrench = (np.zeros(3), np.zeros(3))
+        self._local = LocalModel()
         self._still_frames = 0  # frames in a row at rest, no contact
 
     @property

@@ -99,6 +99,11 @@ class ElasticBody:
         ``meanwhile`` runs on the host while the device steps)."""
         return self.substepper.frame(control, dt, meanwhile)
 
+    def contact_stiffness(self, direction: np.ndarray) -> float:
+        """The tissue's stiffness [N/m] seen by the tool along ``direction`` (unit) over the
+        last frame's last step (``SolverBase.contact_stiffness``)."""
+        return self.solver.contact_stiffness(direction)
+
     def park_fallen(self) -> PieceStats | None:
         """Fixes where they lie the free pieces that fell farther below the body than it is
         tall (nothing is below the tissue); the pieces' stats when one was parked."""

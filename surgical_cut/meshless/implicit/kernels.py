@@ -389,3 +389,23 @@ def advance_implicit_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype
         p = q
     x_out[j] = p
     v_out[j] = v
+
+
+@wp.kernel
+def prescribe_contact_probe(normal: wp.array(dtype=wp.vec3), direction: wp.vec3, speed: float,
+                            rhs: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3)):
+    """The system of a probe of the contact's stiffness: no load (``rhs`` = 0) and each
+    phyxel held on the tool (``normal`` not 0) moved along its normal as the tool moving at
+    ``speed`` [m/s] along ``direction`` (unit) would move it; ``dv`` [m/s] 0 elsewhere (CG's
+    start, which it keeps along the normals)."""
+    j = wp.tid()
+    n = normal[j]
+    rhs[j] = wp.vec3(0.0)
+    dv[j] = (speed * wp.dot(n, direction)) * n
+
+
+@wp.kernel
+def sum_contact_reaction(reaction: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3)):
+    """total[0] += the tool's reaction [N s] summed over the phyxels (0 off contact)."""
+    j = wp.tid()
+    wp.atomic_add(total, 0, reaction[j])
