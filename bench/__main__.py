@@ -28,6 +28,7 @@ BENCHES = {
     "meshless_accuracy": "bench.accuracy.meshless_accuracy",
     "splitting_cubes_accuracy": "bench.accuracy.splitting_cubes_accuracy",
     "occlusion_compare": "bench.accuracy.occlusion_compare",
+    "haptic_feedback": "bench.haptics.feedback",
     "newton_peer": "bench.peers.newton_peer",
     "gpu_check": "bench.checks.gpu_check",
 }

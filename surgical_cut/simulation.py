@@ -65,8 +65,9 @@ SLEEP_FRAMES = 10
 #: PARK_CHECK_FRAMES frames while a free piece exists.
 PARK_CHECK_FRAMES = 10
 
-#: Stage names in frame order; the ROS node appends "encode" and "publish".
-STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface")
+#: Stage names in frame order (``haptics``: the frame's local model for the haptic loop,
+#: ``LocalModel``); the ROS node appends its own.
+STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface", "haptics")
 
 
 @dataclass(frozen=True)
@@ -371,7 +372,9 @@ class Simulation:
     def contact_wrench(self) -> tuple[np.ndarray, np.ndarray]:
         """What the tissue exerts on the tool, averaged over the last frame, tissue (world)
         frame: force [N] (3,) and torque [N m] (3,) about the tool frame's origin. Zero when
-        the tool touches nothing. A haptic device renders this force as is."""
+        the tool touches nothing and while the blade cuts (the force of cutting is the
+        haptic loop's: ``local_model``). A haptic loop renders between frames from
+        ``local_model()`` (``surgical_cut.haptics``), not from this."""
         return self._wrench[0].copy(), self._wrench[1].copy()
 
     def cut_walls(self) -> np.ndarray:

@@ -54,7 +54,8 @@ class StageTimer:
 
 
 def summarize(samples: Mapping[str, Sequence[float]]) -> dict[str, dict[str, float]]:
-    """Per stage: ``{"median_ms", "p95_ms", "max_ms", "count"}`` from durations [s].
+    """Per stage: ``{"median_ms", "p95_ms", "p99_ms", "max_ms", "count"}`` from durations
+    [s].
 
     Stages with no samples are left out.
     """
@@ -64,6 +65,7 @@ def summarize(samples: Mapping[str, Sequence[float]]) -> dict[str, dict[str, flo
         if a.size:
             out[stage] = {"median_ms": float(np.median(a) * 1e3),
                           "p95_ms": float(np.percentile(a, 95) * 1e3),
+                          "p99_ms": float(np.percentile(a, 99) * 1e3),
                           "max_ms": float(a.max() * 1e3),
                           "count": int(a.size)}
     return out

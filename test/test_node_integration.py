@@ -60,8 +60,14 @@ def test_fake_tool_drives_node_and_a_client_receives_the_surface(
                                                         "rate": 1000.0}, env=ros_env)
         assert spin_until(client, lambda: tool.poll() is not None, 60.0)
         assert tool.returncode == 0, tool.stderr.read()
-        n_diag = len(got["diagnostics"])  # a status of frames after the last pose
-        assert spin_until(client, lambda: len(got["diagnostics"]) > n_diag + 1, 10.0)
+
+        def last_status():
+            return dict((kv.key, kv.value) for kv in got["diagnostics"][-1].status[0].values)
+
+        # the pose thread queues poses between frames: once the stream is over, the frames
+        # take them all
+        assert spin_until(client, lambda: last_status()["stream"] == "stale" and
+                          last_status()["poses_queued"] == "0", 30.0), last_status()
         # the last Marker, Mesh and status of one frame (they travel on three topics)
 
         def settled():

@@ -115,6 +115,7 @@ def main() -> int:
     first = np.searchsorted(surf[:, 0], pose_stamps)  # surfaces arrive in stamp order
     covered = first < len(surf)
     surface_ms = (surf[first[covered], 1] - pose_stamps[covered]) * 1e-6
+    inside = stages["stages"]["wrench"]
     wrench = np.array(wrenches)
     wrench_ms = (wrench[:, 1] - wrench[:, 0]) * 1e-6
     period = 1e3 / FRAME_RATE
@@ -134,6 +135,15 @@ def main() -> int:
         f"{_percentiles(surface_ms)} |",
         f"| the wrench that answers it (`tool/servo_cf`) | {len(wrench)} | "
         f"{_percentiles(wrench_ms)} |",
+        f"| (in the node) from its arrival to its wrench's publication | "
+        f"{inside['count']} | {inside['median_ms']:.2f} | {inside['p95_ms']:.2f} | "
+        f"{inside['p99_ms']:.2f} | {inside['max_ms']:.2f} |",
+        "",
+        f"Goal for the wrench: p99 within 1 ms of the pose's arrival: "
+        + ("met" if inside["p99_ms"] <= 1.0 else "**missed**")
+        + f" ({inside['p99_ms']:.2f} ms; the node's `wrench` stage, from the middleware's "
+        "reception stamp to the publication, on the node's pose thread). The round trip "
+        "adds the two DDS hops and the listener's own turn.",
         "",
         f"Goal: p99 below two frame periods ({2 * period:.1f} ms). "
         + (f"Met ({np.percentile(surface_ms, 99):.1f} ms)." if
@@ -145,14 +155,15 @@ def main() -> int:
            "with the node, the fake tool at 1 kHz and this listener sharing the cores."),
         "",
         "Where a frame's time goes (the node's own timings of the same run; `poses` is the "
-        "pose callback's work of the frame, `cut` to `surface` the simulation step):",
+        "frame's own take of the queued poses, `cut` to `haptics` the simulation step, `wrench` "
+        "each pose's answer on the pose thread):",
         "",
-        "| stage | frames | median ms | p95 ms | max ms |",
-        "|---|---|---|---|---|",
+        "| stage | samples | median ms | p95 ms | p99 ms | max ms |",
+        "|---|---|---|---|---|---|",
     ]
     for stage, s in stages["stages"].items():
         lines.append(f"| {stage} | {s['count']} | {s['median_ms']:.2f} | {s['p95_ms']:.2f} | "
-                     f"{s['max_ms']:.2f} |")
+                     f"{s['p99_ms']:.2f} | {s['max_ms']:.2f} |")
     lines += ["", f"Frames: {stages['frames']} at {stages['frame_rate_hz']:.1f} frames/s "
               f"(target {FRAME_RATE:g}); poses accepted {stages['poses_accepted']}, lost "
               f"{stages['poses_lost']}."]

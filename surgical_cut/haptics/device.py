@@ -72,6 +72,8 @@ class HapticDevice:
         self.script = script
         self.mass, self.hand_stiffness, self.hand_damping = mass, hand_stiffness, hand_damping
         self.dt = 1.0 / rate
+        self.ticks = 0
+        self._last_tick = int(round(script.duration * rate))
         self.time = 0.0
         self.position = script.target(0.0).astype(np.float64)
         self.velocity = np.zeros(3)
@@ -79,8 +81,8 @@ class HapticDevice:
 
     @property
     def done(self) -> bool:
-        """Whether the script has run its course."""
-        return self.time >= self.script.duration
+        """Whether the script has run its course (``duration`` times ``rate`` ticks)."""
+        return self.ticks >= self._last_tick
 
     def step(self, force: np.ndarray) -> np.ndarray:
         """One tick under the rendered ``force`` [N] (3,); returns the new position [m]."""
@@ -91,5 +93,6 @@ class HapticDevice:
         step = self.dt * self.velocity
         self.work_in += float(f @ step)
         self.position = self.position + step
-        self.time += self.dt
+        self.ticks += 1
+        self.time = self.ticks * self.dt
         return self.position.copy()

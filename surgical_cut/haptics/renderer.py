@@ -56,11 +56,18 @@ class HapticRenderer:
         self._ramp_end = -np.inf  # [s] stamp at which the fade is done
         self._position: np.ndarray | None = None  # the last pose rendered [m]
         self._stamp = 0.0  # its stamp [s]
+        self._latest = (np.zeros(3), np.zeros(3))  # the last wrench rendered
 
     @property
     def model(self) -> LocalModel:
         """The latest frame's model."""
         return self._model
+
+    @property
+    def latest(self) -> tuple[np.ndarray, np.ndarray]:
+        """The last wrench rendered: force [N] (3,) and torque [N m] (3,) (copies)."""
+        force, torque = self._latest
+        return force.copy(), torque.copy()
 
     def update(self, model: LocalModel) -> None:
         """Takes a new frame's model; its change fades in from the last pose rendered."""
@@ -82,7 +89,8 @@ class HapticRenderer:
             self._position, self._stamp = x, float(stamp_s)
             model = self._model
             if self.mode == "hold":
-                return model.force.copy(), model.torque.copy()
+                self._latest = (model.force.copy(), model.torque.copy())
+                return self.latest
             weight = self._weight(stamp_s)
             contact = model.contact_force(x, self.max_stiffness) + weight * self._offset
             if model.in_contact and float(contact @ model.normal) < 0.0:
@@ -91,7 +99,8 @@ class HapticRenderer:
             drag = self._proxy.force(x, model.blade_axis, cut_limit, slide_limit)
             middle = model.blade_axis * (0.5 * model.depth)  # where the drag acts
             torque = np.cross(model.lever, contact) + np.cross(middle, drag)
-            return contact + drag, torque
+            self._latest = (contact + drag, torque)
+            return self.latest
 
     def reset(self) -> None:
         """No model, no fade, the proxy let go (a reset simulation)."""
@@ -101,6 +110,7 @@ class HapticRenderer:
             self._limits = (0.0, 0.0)
             self._ramp_end = -np.inf
             self._position = None
+            self._latest = (np.zeros(3), np.zeros(3))
             self._proxy.reset()
 
     def _weight(self, stamp_s: float) -> float:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import threading
 import time
 from array import array
 from collections import defaultdict
@@ -26,6 +27,7 @@ from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
+from rclpy.validate_topic_name import validate_topic_name
 from shape_msgs.msg import Mesh
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
@@ -34,6 +36,8 @@ from msg_adapters import (POSE_DECODERS, DiagnosticStatus, LossCounter, PoseVali
                           encode_diagnostics, encode_wrench_stamped)
 from surgical_cut import Simulation, default_scene_path, load_scene
 from surgical_cut.devices import DEVICES_HELP
+from surgical_cut.haptics import RENDER_MODES, HapticRenderer
+from surgical_cut.haptics.renderer import DEFAULT_MAX_STIFFNESS
 from surgical_cut.simulation import STAGES
 from surgical_cut.stamp_frames import StampFrames
 from surgical_cut.timing import summarize
@@ -43,13 +47,16 @@ from surgical_cut.viewers.style import CUT_RGBA, TISSUE_RGBA, blade_segment, too
 
 from .bag import BagWriter
 from .console import run_node
+from .haptic_loop import SWITCH_INTERVAL_S, HapticLoop
 from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS, TOOL_QOS, WRENCH_QOS
 from .surface_output import SurfaceFrame, SurfaceOutput
 from .tool_markers import force_marker, status_text, tool_markers
 
 #: Stages in order: the simulation's, then the output thread's (per surface published), then
 #: the whole frame (the simulation's stages and the frame's own work, not the output's).
-FRAME_STAGES = STAGES + ("encode", "publish", "frame")
+#: ``wrench``: from a pose's arrival (the middleware's reception stamp) to its wrench's
+#: publication, on the haptic loop's thread.
+FRAME_STAGES = STAGES + ("encode", "publish", "frame", "wrench")
 POSE_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
 FRAME_CLOCKS = ("wall", "stamps")
 #: How often the node looks for complete frames when they run on the poses' stamps [s].
@@ -183,6 +190,13 @@ class SurgicalCutNode(Node):
             ("wrench_rate", 0.0, True,
              "Wrenches per second [Hz], in [0, 10000]; 0: one per accepted pose",
              _number("wrench_rate", 0.0, 10000.0, low_included=True)),
+            ("haptic_mode", "local", True,
+             "local: each pose's wrench from the frame's local contact model and the force "
+             "of cutting; hold: the frame's force until the next frame",
+             _choice("haptic_mode", RENDER_MODES)),
+            ("haptic_max_stiffness", DEFAULT_MAX_STIFFNESS, True,
+             "Stiffest contact and cutting spring rendered [N/m], in (0, 1e6]: what the "
+             "device renders stably at its rate", _number("haptic_max_stiffness", 0.0, 1e6)),
             ("frame_clock", "wall", True,
              "wall: frames at frame_rate of wall time; stamps: frames of 1/frame_rate of the "
              "poses' stamps (exact replays)", _choice("frame_clock", FRAME_CLOCKS)),
@@ -240,9 +254,15 @@ class SurgicalCutNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.tool_pub = self.create_publisher(MarkerArray, p["tool_markers_topic"], TOOL_QOS)
         self.force_pub = self.create_publisher(Marker, p["force_topic"], TOOL_QOS)
-        self._pose_sub = self.create_subscription(POSE_TYPES[self.pose_type], p["pose_topic"],
-                                                  self.take_pose, POSE_QOS, raw=True)
+        self.renderer = HapticRenderer(p["haptic_mode"], 1.0 / float(p["frame_rate"]),
+                                       float(p["haptic_max_stiffness"]))
+        #: guards what the pose thread and the frames share: the stamps frames, the stream's
+        #: state (the simulation's queue is a deque, safe as it is)
+        self._input_lock = threading.Lock()
+        self._last_position: np.ndarray | None = None  # newest accepted tool position [m]
         self.create_service(Trigger, "~/reset", self._on_reset)
+        validate_topic_name(p["pose_topic"])  # a clear error before the name is resolved
+        self.pose_topic = self.resolve_topic_name(p["pose_topic"])
         self.bag = self._open_bag(p) if p["record_bag"] else None
 
         self.frame_rate = float(p["frame_rate"])
@@ -258,11 +278,12 @@ class SurgicalCutNode(Node):
         self._surface_stamp_ns: int | None = None  # ... of those the simulation has taken
         self._last_pose_wall = None  # monotonic time the newest accepted pose came
         self.stale = False
-        self.stale_events = self.bursts = self.wrenches = 0
+        self.stale_events = self.wrenches = 0
         self.queue_full = 0  # poses rejected because MAX_QUEUED_POSES were waiting
         self._pose_publishers = 0  # publishers matched on the pose topic, as of the last frame
         self.first_cut_frame_s: float | None = None  # the first frame that cut [s]
 
+        self._timings_lock = threading.Lock()  # the window and the run are written by two threads
         self._window: dict[str, list[float]] = defaultdict(list)  # since the last diagnostics
         self._window_start = self._stopwatch()
         self._window_frames = self._window_missed = self._window_poses = 0
@@ -292,6 +313,10 @@ class SurgicalCutNode(Node):
             CUT_RGBA, lambda exc: self.get_logger().error(f"publishing the surface: {exc!r}"))
         self._window_skipped = 0  # output.skipped at the window's start
         self.publish_surface()  # the rest shape, for whoever joins before the first frame
+        #: the pose subscription on its own node and thread (``take_pose`` runs there),
+        #: started last: a pose may come at once
+        self.haptics = HapticLoop(self, POSE_TYPES[self.pose_type], self.pose_topic,
+                                  self.take_pose)
 
     # -- parameters --------------------------------------------------------------------------
 
@@ -328,15 +353,15 @@ class SurgicalCutNode(Node):
             bag = BagWriter(p["record_bag"])
         except ValueError as exc:
             raise ParameterValueError(f"record_bag: {exc}") from None
-        for pub_or_sub, msgtype, qos in [
-                (self._pose_sub, f"geometry_msgs/msg/{self.pose_type}", POSE_QOS),
+        bag.add_topic(self.pose_topic, f"geometry_msgs/msg/{self.pose_type}", [POSE_QOS])
+        for pub, msgtype, qos in [
                 (self.surface_pub, "visualization_msgs/msg/Marker", SURFACE_QOS),
                 (self.mesh_pub, "shape_msgs/msg/Mesh", SURFACE_QOS),
                 (self.wrench_pub, "geometry_msgs/msg/WrenchStamped", WRENCH_QOS),
                 (self.diag_pub, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS),
                 (self.tool_pub, "visualization_msgs/msg/MarkerArray", TOOL_QOS),
                 (self.force_pub, "visualization_msgs/msg/Marker", TOOL_QOS)]:
-            bag.add_topic(pub_or_sub.topic_name, msgtype, [qos])
+            bag.add_topic(pub.topic_name, msgtype, [qos])
         return bag
 
     def _publish(self, publisher, data: bytes) -> None:
@@ -348,26 +373,38 @@ class SurgicalCutNode(Node):
 
     def take_pose(self, data: bytes, info: dict) -> None:
         """One pose message as it came (CDR bytes) with its rmw message info
-        (``publication_sequence_number``): what the pose subscription hands the node. It
-        validates, counts and queues the pose, and answers it with a wrench. Tests feed the
-        node through it without DDS."""
+        (``publication_sequence_number``): what the pose subscription hands the node, on the
+        haptic loop's thread. It validates, counts and queues the pose, and answers it at
+        once with the wrench the renderer gives for it. Tests feed the node through it
+        without DDS."""
         if self.bag is not None:
-            self.bag.write(self._pose_sub.topic_name, self.get_clock().now().nanoseconds, data)
+            self.bag.write(self.pose_topic, self.get_clock().now().nanoseconds, data)
+        with self._input_lock:
+            sample = self._accept(data, info)
+        if sample is not None and self.wrench_rate == 0:
+            self._publish_wrench(sample.stamp_ns, sample.position)
+            arrived = info.get("received_timestamp")
+            if arrived:  # the middleware's reception time, on the system clock [ns]
+                self._record({"wrench": (time.time_ns() - arrived) * 1e-9})
+
+    def _accept(self, data: bytes, info: dict):
+        """The pose validated, counted and queued (the sample), or None if rejected."""
         if self._pose_publishers <= 1:
             self.lost.receive(info.get("publication_sequence_number"))
         else:  # interleaved numbers of several publishers: gaps are no losses
             self.lost.restart()
         sample = self.poses.from_cdr(data, self._decode)
         if sample is None:
-            return
+            return None
         if self.pose_frame is not None:
             position, quat = self.pose_frame.apply(sample.position, sample.quat_xyzw)
             sample = sample._replace(position=position, quat_xyzw=quat)
         waiting = self.sim.queued_poses if self.frame_clock == "wall" else self._frames.poses
         if waiting >= MAX_QUEUED_POSES:
             self.queue_full += 1
-            return
+            return None
         self._last_pose_ns = sample.stamp_ns
+        self._last_position = np.asarray(sample.position, np.float64)
         self._last_pose_wall = self._stopwatch()
         if self.stale:
             self.stale = False
@@ -377,13 +414,13 @@ class SurgicalCutNode(Node):
         else:
             self._frames.push(sample.stamp_ns, sample)
         self._window_poses += 1
-        if self.wrench_rate == 0:
-            self._publish_wrench(sample.stamp_ns)
+        return sample
 
-    def _publish_wrench(self, stamp_ns: int) -> None:
-        """The tissue's latest force on the tool [N] and torque about the tool tip [N m],
-        in the frame the poses come in, stamped with the pose it answers."""
-        force, torque = self.sim.contact_wrench()
+    def _publish_wrench(self, stamp_ns: int, position: np.ndarray) -> None:
+        """The tissue's force on the tool [N] and torque about the tool tip [N m] at tool
+        position ``position`` [m] (tissue frame), from the renderer (the latest frame's
+        local model), in the frame the poses come in, stamped with the pose it answers."""
+        force, torque = self.renderer.wrench(position, stamp_ns * 1e-9)
         if self.pose_frame is not None:
             force, torque = self.pose_frame.to_frame(force), self.pose_frame.to_frame(torque)
         self._publish(self.wrench_pub, encode_wrench_stamped(
@@ -392,28 +429,18 @@ class SurgicalCutNode(Node):
 
     def _publish_latest_wrench(self) -> None:
         if self._last_pose_ns is not None:
-            self._publish_wrench(self._last_pose_ns)
+            self._publish_wrench(self._last_pose_ns, self._last_position)
 
     def _on_reset(self, request, response):
-        self.sim.reset()
-        self.poses.restart()
-        self._frames.restart()
+        with self._input_lock:
+            self.sim.reset()
+            self.poses.restart()
+            self._frames.restart()
+            self.renderer.reset()
         self._surface_stamp_ns = None
         response.success, response.message = True, "tissue reset to its rest shape"
         self.get_logger().info(response.message)
         return response
-
-    def _drain_poses(self) -> None:
-        """Takes every pose waiting in the subscription's queue. The executor takes one
-        message per subscription between timer callbacks, so a frame longer than the input's
-        period would otherwise see one pose per frame and the queue would overflow. A full
-        queue counts as a burst (poses may have been lost: ``lost`` counts them)."""
-        sub, n = self._pose_sub, 0
-        with sub.handle:
-            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                self.take_pose(*taken)
-                n += 1
-        self.bursts += n >= POSE_QOS.depth
 
     def _check_stale(self) -> None:
         """A stream silent for ``stale_timeout`` is stale: the tool is held where it was
@@ -439,9 +466,9 @@ class SurgicalCutNode(Node):
         frame on the wall clock, or every frame the poses' stamps have completed. Tests
         drive frames through it without a timer."""
         start = self._stopwatch()
-        self._pose_publishers = self._pose_sub.get_publisher_count()
-        self._drain_poses()
-        self._check_stale()
+        self._pose_publishers = self.haptics.subscription.get_publisher_count()
+        with self._input_lock:
+            self._check_stale()
         if self.frame_clock == "wall":
             self._run_frame(start, [])
             return
@@ -449,14 +476,17 @@ class SurgicalCutNode(Node):
         # would overflow the queue), for at most STAMPS_BATCH_S so that the diagnostics and
         # the reset service still get their turn.
         begin = start
-        while (poses := self._frames.next_frame()) is not None:
+        while (poses := self._next_stamps_frame()) is not None:
             for pose in poses:
                 self.sim.push_tool_pose(pose.stamp_s, pose.position, pose.quat_xyzw)
             self._run_frame(start, poses)
-            self._drain_poses()
             start = self._stopwatch()
             if start - begin > STAMPS_BATCH_S:
                 return
+
+    def _next_stamps_frame(self):
+        with self._input_lock:
+            return self._frames.next_frame()
 
     def _run_frame(self, start: float, poses) -> None:
         """One simulation frame of 1 / ``frame_rate`` seconds, then its surface; ``poses``:
@@ -465,6 +495,7 @@ class SurgicalCutNode(Node):
         newest = self._last_pose_ns if self.frame_clock == "wall" else \
             (poses[-1].stamp_ns if poses else None)
         stats = self.sim.step(1.0 / self.frame_rate)
+        self.renderer.update(self.sim.local_model())
         if newest is not None:
             self._surface_stamp_ns = newest
         timings = dict(stats.timings)
@@ -480,7 +511,7 @@ class SurgicalCutNode(Node):
         timings["frame"] = self._stopwatch() - start
         if self.foxglove is not None:
             self.foxglove.show_simulation(self.sim, stats, stamp_ns=self._surface_stamp_ns,
-                                          timings=timings)
+                                          timings=timings, force=self.renderer.latest[0])
         self.frames += 1
         self._window_frames += 1
         self._window_missed += timings["frame"] > 1.0 / self.frame_rate
@@ -490,7 +521,8 @@ class SurgicalCutNode(Node):
 
     def _publish_tool(self, stats) -> None:
         """The tool as the last frame left it: blade and capsule coloured by what it did, and
-        the contact force at its tip, stamped with the newest pose the frame took."""
+        the force last rendered at its tip (contact and cutting), stamped with the newest
+        pose the frame took."""
         pose, tool = self.sim.tool_pose, self.scene.tool
         stamp_ns = self._surface_stamp_ns or 0
         blade = blade_segment(pose, tool.blade_start, tool.blade_end)
@@ -505,15 +537,17 @@ class SurgicalCutNode(Node):
                                            frame_id=self.frame_id))
         self._publish(self.tool_pub, serialize_message(markers))
         self._publish(self.force_pub, serialize_message(force_marker(
-            pose.position, self.sim.contact_wrench()[0], stamp_ns=stamp_ns,
+            pose.position, self.renderer.latest[0], stamp_ns=stamp_ns,
             frame_id=self.frame_id)))
 
     def _record(self, timings: dict) -> None:
-        """Stage timings [s] into the diagnostics' window and the run's summary."""
-        for stage, seconds in timings.items():
-            self._window[stage].append(seconds)
-            if self.summary_file:
-                self._run[stage].append(seconds)
+        """Stage timings [s] into the diagnostics' window and the run's summary (from the
+        frames' thread and the pose thread)."""
+        with self._timings_lock:
+            for stage, seconds in timings.items():
+                self._window[stage].append(seconds)
+                if self.summary_file:
+                    self._run[stage].append(seconds)
 
     def _record_output(self) -> None:
         """The output thread's timings of the surfaces sent since (diagnostics, shutdown)."""
@@ -560,7 +594,6 @@ class SurgicalCutNode(Node):
             ("poses_lost", str(self.lost.lost)),
             ("startup_s", f"{self.startup_s:.2f}"),
             ("kernels_s", f"{sim.kernels_s:.2f}"),
-            ("bursts", str(self.bursts)),
             ("wrenches_published", str(self.wrenches)),
             ("bonds_severed", str(sim.bonds_severed)),
             ("pieces", str(sim.pieces)),
@@ -573,9 +606,11 @@ class SurgicalCutNode(Node):
         values += [(k, str(v)) for k, v in self._cut_totals.items()]
         values += [(f"poses_rejected_{reason}", str(n)) for reason, n in
                    sorted(self.rejected.items())]
-        for stage, s in self._summarize(self._window).items():
+        with self._timings_lock:
+            window = self._summarize(self._window)
+        for stage, s in window.items():
             values += [(f"{stage}_ms_{k[:-3]}", f"{s[k]:.3f}")
-                       for k in ("median_ms", "p95_ms", "max_ms")]
+                       for k in ("median_ms", "p95_ms", "p99_ms", "max_ms")]
         if self._window_missed:
             level, message = 1, (f"{self._window_missed} of {self._window_frames} frames over "
                                  f"the {budget_ms:.1f} ms budget")
@@ -611,7 +646,8 @@ class SurgicalCutNode(Node):
         window (the diagnostics timer's callback)."""
         self._publish(self.diag_pub, encode_diagnostics(
             [self.diagnostic_status()], stamp_ns=self.get_clock().now().nanoseconds))
-        self._window.clear()
+        with self._timings_lock:
+            self._window.clear()
         self._window_start = self._stopwatch()
         self._window_frames = self._window_missed = self._window_poses = 0
         self._window_skipped = self.output.skipped
@@ -619,6 +655,10 @@ class SurgicalCutNode(Node):
     @staticmethod
     def _summarize(samples) -> dict:
         return summarize({stage: samples[stage] for stage in FRAME_STAGES if stage in samples})
+
+    def _run_stages(self) -> dict:
+        with self._timings_lock:
+            return self._summarize(self._run)
 
     def timing_summary(self) -> dict:
         """The whole run: per-stage median/p95/max [ms], frame and pose counts, device."""
@@ -639,12 +679,13 @@ class SurgicalCutNode(Node):
             1e3 * self.first_cut_frame_s,
             "triangles": int(len(self.sim.surface()[1])),
             "phyxels": self.sim.phyxel_count,
-            "stages": self._summarize(self._run),
+            "stages": self._run_stages(),
         }
 
     def close(self) -> None:
-        """At shutdown: the last surface out, the timing summary (if asked for) and the
-        session bag, finished."""
+        """At shutdown: the pose thread stopped, the last surface out, the timing summary
+        (if asked for) and the session bag, finished."""
+        self.haptics.close()
         self.output.close()
         self._record_output()
         if self.summary_file:
@@ -657,6 +698,7 @@ class SurgicalCutNode(Node):
             self.foxglove.close()
 
     def destroy_node(self) -> None:
+        self.haptics.close()
         self.output.close()
         if self.foxglove is not None:
             self.foxglove.close()
@@ -664,7 +706,10 @@ class SurgicalCutNode(Node):
 
 
 def main(args=None) -> int:
-    """Console script: runs the node until Ctrl-C or SIGTERM; exits 2 for unusable settings."""
+    """Console script: runs the node until Ctrl-C or SIGTERM; exits 2 for unusable settings.
+    The interpreter switches threads every ``SWITCH_INTERVAL_S``, so that the haptic loop
+    answers a pose within a millisecond while a frame runs."""
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     return run_node("surgical_cut_node", SurgicalCutNode, args=args,
                     finish=SurgicalCutNode.close)
 

@@ -327,7 +327,8 @@ class FoxgloveView:
         self._timings.log(msg)
 
     def show_simulation(self, sim: Simulation, stats: FrameStats, stamp_ns: int | None = None,
-                        timings: Mapping[str, float] | None = None) -> None:
+                        timings: Mapping[str, float] | None = None,
+                        force: np.ndarray | None = None) -> None:
         """Everything after a frame: the surface when it changed (and the first time), the
         tool and its force once a pose came, the frame's timings.
 
@@ -337,6 +338,8 @@ class FoxgloveView:
             stamp_ns: the frame's time [ns] (default: now), e.g. the newest pose's stamp.
             timings: {stage: seconds} to plot (default: ``stats.timings`` with ``frame``,
                 their sum; a caller that times its frames itself passes its own).
+            force: the force [N] (3,) to draw at the tip (default: the frame's contact
+                force; a node with a haptic loop passes what it last rendered).
         """
         stamp = time.time_ns() if stamp_ns is None else int(stamp_ns)
         if stats.surface_changed or not self._surface_shown:
@@ -346,7 +349,8 @@ class FoxgloveView:
         if pose is not None:
             blade = blade_segment(pose, tool.blade_start, tool.blade_end)
             self.show_tool(blade, tool.shaft_radius, tool_state(stats), stamp)
-            self.show_force(pose.position, sim.contact_wrench()[0], stamp)
+            self.show_force(pose.position, sim.contact_wrench()[0] if force is None else force,
+                            stamp)
         if timings is None:
             timings = dict(stats.timings, frame=sum(stats.timings.values()))
         self.log_timings(stamp, timings)

@@ -1,0 +1,1 @@
+"""Haptics: the force a haptic device is given between frames, against a reference."""
