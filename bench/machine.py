@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import platform
+import subprocess
 import sys
 from pathlib import Path
 
@@ -32,6 +33,19 @@ def describe() -> str:
     except ImportError:
         pass
     return text
+
+
+def commit() -> str:
+    """The code measured: $BENCH_COMMIT (a checkout copied without .git, as on the GPU
+    machine), else git's short HEAD, else 'unknown'."""
+    if os.environ.get("BENCH_COMMIT"):
+        return os.environ["BENCH_COMMIT"]
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, cwd=Path(__file__).resolve().parent,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
 
 
 def write_doc(name: str, lines: list[str]) -> Path:

@@ -216,8 +216,9 @@ class Simulation:
             with timer("surface"):
                 self.cut_surface.follow()
         self._wrench = (stats.solver.force, stats.solver.torque)
-        with timer("haptics"):
-            self._local = self._local_model(stats)
+        if self.tool_pose is not None:
+            with timer("haptics"):
+                self._local = self._local_model(stats)
         stats.surface_changed = self.cut_surface.take_changed()
         self.time += dt
         self.frame += 1
@@ -331,16 +332,21 @@ class Simulation:
 
     def _local_model(self, stats: FrameStats) -> LocalModel:
         """The frame's contact and cut for the haptic loop (``LocalModel``): the frame's
-        force at its last tool pose, the tissue's stiffness along it when the tissue pushed
-        the tool, and how deep the blade's rest-space image stands in the tissue."""
-        if self.tool_pose is None:
-            return LocalModel()
+        force at its last tool pose, the direction the tissue pushes the tool and its
+        stiffness along it, and how deep the blade's rest-space image stands in the tissue.
+        A frame whose last step held no phyxel on the tool, or whose force does not push
+        the tool out of the tissue (phyxels held a little past their contact, as the tool
+        draws back, pull), has no contact in the model. An integrator that cannot probe
+        (explicit) gives the frame's force along itself, with no stiffness: held."""
         force, torque = self._wrench
-        size = float(np.linalg.norm(force))
         normal, stiffness = np.zeros(3), 0.0
+        size = float(np.linalg.norm(force))
         if stats.solver.contacts and size > 0.0:
-            normal = force / size
-            stiffness = self.body.contact_stiffness(normal)
+            response = self.body.contact_response()
+            if response is None:
+                normal = force / size
+            elif response[1] > 0.0 and float(force @ response[0]) > 0.0:
+                normal, stiffness = response
         tool = self.scene.tool
         rotation = quat_to_matrix(self.tool_pose.quat_xyzw)
         axis = rotation @ (np.asarray(tool.blade_end) - np.asarray(tool.blade_start))

@@ -150,6 +150,9 @@ def make_node(rclpy_context):
     made = []
 
     def make(stopwatch=time.perf_counter, **params):
+        # the node answers poses itself unless a test asks for its haptic process: take_pose
+        # then publishes the wrench, and no child process starts per node
+        params.setdefault("haptic_process", False)
         made.append(SurgicalCutNode(stopwatch=stopwatch, context=rclpy_context,
                                     parameter_overrides=[Parameter(name, value=value)
                                                          for name, value in params.items()]))

@@ -16,8 +16,8 @@ from shape_msgs.msg import Mesh
 
 from surgical_cut import default_scene_path, load_scene
 from surgical_cut.haptics import HapticDevice, press_cut_withdraw
-from surgical_cut.ros.fake_tool import (CUT_START_OFFSET, FakeToolNode, HandLoop,
-                                        decode_wrench_force)
+from msg_adapters import decode_wrench_force
+from surgical_cut.ros.fake_tool import CUT_START_OFFSET, FakeToolNode, HandLoop
 from surgical_cut.ros.qos import SURFACE_QOS, WRENCH_QOS
 
 STARTUP_S = 90.0

@@ -109,7 +109,8 @@ def _simulated_mesh(scene_path, bag, frame_rate=60.0, stale_timeout=0.25):
 
 
 def _replay(processes, ros_env, checker, scene, source, out, **params):
-    node = _node(processes, ros_env, scene, record_bag=out)
+    # a fast replay is paced by the node's answers: the node answers as it takes the poses
+    node = _node(processes, ros_env, scene, record_bag=out, haptic_process=False)
     checker.wait(lambda: checker.status.get("stream") == "waiting", STARTUP_S, "the node",
                  [node])
     replay = processes("surgical_cut.ros.replay", {"bag": source, **params}, env=ros_env)
@@ -132,7 +133,8 @@ def test_recorded_session_matches_the_simulation_and_replays_bit_for_bit(
             "/tissue/mesh")) >= 1, 30.0, "the recorder", [recorder])
         tool = processes("surgical_cut.ros.fake_tool", {
             "scene": coarse_scene, "trajectory": "incision", "duration": 1.0, "speed": 0.03,
-            "lead_in": 0.5, "subscribers": 2}, env=ros_env)  # the node and the recorder
+            "lead_in": 0.5, "subscribers": 3}, env=ros_env)  # the node, its haptic process
+        # and the recorder
         assert tool.wait(60) == 0, tool.stderr.read()
         published = 500 + 1000 + 1  # lead-in, 1 s of motion, the end pose at 1 kHz
         checker.wait_node_done(node, published)
@@ -258,10 +260,14 @@ def test_1khz_stream_for_10_s_is_taken_whole_and_answered(
         published = 500 + 10_000 + 1
         checker.wait(lambda: _settled(checker.status, published), 30.0, "the node", [node])
         accepted, lost = int(checker.status["poses_accepted"]), checker.status["poses_lost"]
+        answered = int(checker.status["wrenches_published"])
     finally:
         checker.node.destroy_node()
     assert accepted == published and lost == "0"
-    assert len(stamps) > 0.99 * published  # best-effort wrenches: a few may drop here
+    assert answered == published  # the haptic process answered every pose
+    # best-effort wrenches at 1 kHz into this process's listener: a few may drop here, on a
+    # machine busy with the node, its haptic process and the fake tool
+    assert len(stamps) > 0.95 * published
     _stop(node)
 
 
@@ -299,8 +305,9 @@ def test_burst_of_10k_poses_is_counted_and_survived(rclpy_context, ros_env, proc
         s = checker.status
     finally:
         checker.node.destroy_node()
-    # every pose is either taken or counted lost (the subscription's queue holds 1000)
+    # every pose is either taken or counted lost (the queue holds 1000)
     assert int(s["poses_accepted"]) + int(s["poses_lost"]) == n, s
+    assert int(s["bursts"]) >= 1 and int(s["poses_lost"]) > 0, s
     _stop(node)
 
 

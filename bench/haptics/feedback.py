@@ -26,15 +26,13 @@ docs/results/haptic_feedback.png.
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from bench.machine import RESULTS, Progress, describe, device_bench, write_doc
+from bench.machine import RESULTS, Progress, commit, describe, device_bench, write_doc
 
 #: [m] the middle of the cut's start on the default block's upper face (z = +10 mm; the
 #: cut runs 20 mm along +y from here, inside the block's y extent of +-20 mm).
@@ -65,18 +63,6 @@ class Run:
     substeps: list = field(default_factory=list)
     stiffness: list = field(default_factory=list)
     depth: list = field(default_factory=list)
-
-
-def _commit() -> str:
-    """The code measured: $BENCH_COMMIT (a copy without .git), else git's short HEAD."""
-    if os.environ.get("BENCH_COMMIT"):
-        return os.environ["BENCH_COMMIT"]
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, cwd=Path(__file__).resolve().parent,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def run_loop(name: str, device: str, mode: str, ramp_s: float | None, frame_ticks: int,
@@ -209,7 +195,7 @@ def main() -> int:
     lines = [
         "# Haptic feedback between frames: hold and local model against a 1 kHz reference",
         "",
-        f"Machine: {describe()}; Warp device `{args.device}`; code at commit {_commit()}. "
+        f"Machine: {describe()}; Warp device `{args.device}`; code at commit {commit()}. "
         "Regenerate: `.venv/bin/python -m bench haptic_feedback` "
         "(bench/haptics/feedback.py; the reference alone takes about a minute on this CPU).",
         "",

@@ -7,8 +7,11 @@ pose's latency is the arrival here of the first surface stamped at or after it, 
 stamp. The same for the wrench that answers each pose (what a haptic device waits for).
 The node's own stage timings tell where a frame's time goes.
 
-    .venv/bin/python -m bench latency [--device cpu] [--duration 3]
-    # writes docs/results/latency-<device>.md
+    .venv/bin/python -m bench latency [--device cpu] [--duration 3] [--tool incision|hand]
+    # writes docs/results/latency-<device>.md (the hand: latency-<device>-hand.md)
+
+``--tool hand`` drives the node with the fake tool's simulated hand on a haptic device
+(``device:=hand``: press, hold, cut sideways, withdraw, the device moved by the wrenches).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.machine import describe, write_doc
+from bench.machine import commit, describe, write_doc
 from bench.scenes import FRAME_RATE, POSE_RATE
 
 LEAD_IN_S = 0.5
@@ -47,6 +50,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--duration", type=float, default=3.0, help="seconds of tool motion")
+    ap.add_argument("--tool", choices=("incision", "hand"), default="incision",
+                    help="the fake tool's scripted incision, or its hand on a device")
     args = ap.parse_args()
 
     import rclpy
@@ -88,10 +93,11 @@ def main() -> int:
             print("bench latency: the node published no surface", file=sys.stderr)
             return 1
         surfaces.clear()
+        script = ["-p", "device:=hand"] if args.tool == "hand" else \
+            ["-p", "trajectory:=incision", "-p", f"duration:={args.duration}"]
         tool = subprocess.Popen([sys.executable, "-m", "surgical_cut.ros.fake_tool",
-                                 "--ros-args", "-p", "trajectory:=incision", "-p",
-                                 f"duration:={args.duration}", "-p", f"rate:={POSE_RATE}",
-                                 "-p", f"lead_in:={LEAD_IN_S}", "-p", "subscribers:=2"],
+                                 "--ros-args", *script, "-p", f"rate:={POSE_RATE}",
+                                 "-p", f"lead_in:={LEAD_IN_S}", "-p", "subscribers:=3"],
                                 env=env)
         while tool.poll() is None:
             rclpy.spin_once(listener, timeout_sec=0.01)
@@ -120,14 +126,17 @@ def main() -> int:
     wrench_ms = (wrench[:, 1] - wrench[:, 0]) * 1e-6
     period = 1e3 / FRAME_RATE
 
+    what = ("the fake tool's hand on a device (press 4 mm, hold, cut 20 mm sideways at "
+            "20 mm/s, withdraw; the device moved by the wrenches)" if args.tool == "hand"
+            else f"the `incision` for {args.duration:g} s")
     lines = [
         f"# Latency of the node at {POSE_RATE / 1e3:g} kHz input (bench/speed/latency.py)",
         "",
         f"Machine: {describe()}. Device: {stages['device']}. Default scene "
-        f"({stages['phyxels']} phyxels), `incision` at {POSE_RATE / 1e3:g} kHz for "
-        f"{args.duration:g} s, frames "
-        f"at {FRAME_RATE:g} Hz on the wall clock; node, fake tool and this listener share the "
-        "machine. Regenerate: `.venv/bin/python -m bench latency`.",
+        f"({stages['phyxels']} phyxels), {what} at {POSE_RATE / 1e3:g} kHz, frames "
+        f"at {FRAME_RATE:g} Hz on the wall clock; node (and its haptic process), fake tool "
+        f"and this listener share the machine; code at commit {commit()}. Regenerate: "
+        f"`.venv/bin/python -m bench latency{' --tool hand' if args.tool == 'hand' else ''}`.",
         "",
         "| from a pose's publication to | poses | median ms | p95 ms | p99 ms | max ms |",
         "|---|---|---|---|---|---|",
@@ -139,7 +148,7 @@ def main() -> int:
         f"{inside['count']} | {inside['median_ms']:.2f} | {inside['p95_ms']:.2f} | "
         f"{inside['p99_ms']:.2f} | {inside['max_ms']:.2f} |",
         "",
-        f"Goal for the wrench: p99 within 1 ms of the pose's arrival: "
+        "Goal for the wrench: p99 within 1 ms of the pose's arrival: "
         + ("met" if inside["p99_ms"] <= 1.0 else "**missed**")
         + f" ({inside['p99_ms']:.2f} ms; the node's `wrench` stage, from the middleware's "
         "reception stamp to the publication, on the node's pose thread). The round trip "
@@ -167,7 +176,8 @@ def main() -> int:
     lines += ["", f"Frames: {stages['frames']} at {stages['frame_rate_hz']:.1f} frames/s "
               f"(target {FRAME_RATE:g}); poses accepted {stages['poses_accepted']}, lost "
               f"{stages['poses_lost']}."]
-    write_doc(f"latency-{'cuda' if args.device.startswith('cuda') else 'cpu'}.md", lines)
+    device = 'cuda' if args.device.startswith('cuda') else 'cpu'
+    write_doc(f"latency-{device}{'-hand' if args.tool == 'hand' else ''}.md", lines)
     print("\n".join(lines))
     return 0
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.machine import RESULTS, Progress
+from bench.machine import RESULTS, Progress, commit
 from bench.scenes import (BLOCK_SIZE, FRAME, block_scene, cutting, default_scene, push_poses,
                           spacing_for, tool_path)
 from bench.suite.points import (BLOCK_HEIGHT, CUTTING_FRAMES, DEFAULT, IDLE_FRAMES, INTEGRATORS,
@@ -120,22 +120,6 @@ def paper_cell(device: str) -> tuple[float, int]:
     return best
 
 
-def _commit() -> str:
-    """The code measured: $BENCH_COMMIT (a checkout copied without .git, as on the GPU
-    machine), else git's HEAD, else 'unknown'."""
-    import os
-    import subprocess
-
-    if os.environ.get("BENCH_COMMIT"):
-        return os.environ["BENCH_COMMIT"]
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, cwd=Path(__file__).resolve().parent,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def measure(device: str, out: Path, parts=PARTS, integrator: str = "explicit") -> None:
     """Runs the ``parts`` of this device's measurements with the ``integrator`` and writes
     them into ``out`` (JSON; parts measured earlier and not run again are kept, so a GPU run
@@ -164,10 +148,10 @@ def measure(device: str, out: Path, parts=PARTS, integrator: str = "explicit") -
     # the parts kept from an earlier run keep the commit they measured
     at = result.get("part_commits") or {part: result["commit"] for part in PARTS
                                         if part in result and "commit" in result}
-    commit = _commit()
-    at.update({part: commit for part in parts})
+    measured = commit()
+    at.update({part: measured for part in parts})
     result.update({"machine": describe(), "device": device, "kind": kind,
-                   "integrator": integrator, "commit": commit, "part_commits": at})
+                   "integrator": integrator, "commit": measured, "part_commits": at})
     if "scaling" in parts or "bandwidth" not in result:  # the scaling's floors use it
         result["bandwidth"] = copy_bandwidth(device)
 

@@ -69,6 +69,8 @@ class HapticDevice:
                             ("rate", rate)):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if not (np.isfinite(hand_damping) and hand_damping >= 0):
+            raise ValueError(f"hand_damping must be a number >= 0, got {hand_damping!r}")
         self.script = script
         self.mass, self.hand_stiffness, self.hand_damping = mass, hand_stiffness, hand_damping
         self.dt = 1.0 / rate

@@ -45,6 +45,9 @@ class HapticRenderer:
             raise ValueError(f"mode must be one of {', '.join(RENDER_MODES)}, got {mode!r}")
         if not (np.isfinite(ramp_s) and ramp_s >= 0):
             raise ValueError(f"ramp_s must be a number of seconds >= 0, got {ramp_s!r}")
+        if not (np.isfinite(max_stiffness) and max_stiffness > 0):
+            raise ValueError(f"max_stiffness must be a positive, finite number of N/m (what "
+                             f"the device renders stably), got {max_stiffness!r}")
         self.mode = mode
         self.ramp_s = float(ramp_s)
         self.max_stiffness = float(max_stiffness)
@@ -57,6 +60,7 @@ class HapticRenderer:
         self._position: np.ndarray | None = None  # the last pose rendered [m]
         self._stamp = 0.0  # its stamp [s]
         self._latest = (np.zeros(3), np.zeros(3))  # the last wrench rendered
+        self._contact = np.zeros(3)  # its contact part [N]
 
     @property
     def model(self) -> LocalModel:
@@ -73,11 +77,10 @@ class HapticRenderer:
         """Takes a new frame's model; its change fades in from the last pose rendered."""
         with self._lock:
             if self._position is not None and self.ramp_s > 0 and self.mode == "local":
-                x = self._position
-                weight = self._weight(self._stamp)
-                old = self._model.contact_force(x, self.max_stiffness) + weight * self._offset
-                self._offset = old - model.contact_force(x, self.max_stiffness)
-                self._limits = self._blended_limits(weight)
+                # the fade starts from what was rendered last (a push, never a pull)
+                self._offset = self._contact - model.contact_force(self._position,
+                                                                   self.max_stiffness)
+                self._limits = self._blended_limits(self._weight(self._stamp))
                 self._ramp_end = self._stamp + self.ramp_s
             self._model = model
 
@@ -93,8 +96,9 @@ class HapticRenderer:
                 return self.latest
             weight = self._weight(stamp_s)
             contact = model.contact_force(x, self.max_stiffness) + weight * self._offset
-            if model.in_contact and float(contact @ model.normal) < 0.0:
-                contact = np.zeros(3)  # the fade never pulls the tool in
+            if model.in_contact and (inward := float(contact @ model.normal)) < 0.0:
+                contact = contact - inward * model.normal  # the fade never pulls the tool in
+            self._contact = contact
             cut_limit, slide_limit = self._blended_limits(weight)
             drag = self._proxy.force(x, model.blade_axis, cut_limit, slide_limit)
             middle = model.blade_axis * (0.5 * model.depth)  # where the drag acts
@@ -111,6 +115,7 @@ class HapticRenderer:
             self._ramp_end = -np.inf
             self._position = None
             self._latest = (np.zeros(3), np.zeros(3))
+            self._contact = np.zeros(3)
             self._proxy.reset()
 
     def _weight(self, stamp_s: float) -> float:

@@ -99,10 +99,11 @@ class ElasticBody:
         ``meanwhile`` runs on the host while the device steps)."""
         return self.substepper.frame(control, dt, meanwhile)
 
-    def contact_stiffness(self, direction: np.ndarray) -> float:
-        """The tissue's stiffness [N/m] seen by the tool along ``direction`` (unit) over the
-        last frame's last step (``SolverBase.contact_stiffness``)."""
-        return self.solver.contact_stiffness(direction)
+    def contact_response(self) -> tuple[np.ndarray, float] | None:
+        """The direction the tissue pushes the tool after the last frame (unit, 0: none)
+        and its stiffness [N/m] along it; None when the integrator cannot probe
+        (``SolverBase.contact_response``)."""
+        return self.solver.contact_response()
 
     def park_fallen(self) -> PieceStats | None:
         """Fixes where they lie the free pieces that fell farther below the body than it is

@@ -63,12 +63,12 @@ class SolverBase(ABC):
         """One step of ``dt`` [s] from ``state_in`` to ``state_out``; the tool's capsule is
         blended at ``control.fraction`` between its frame start and end."""
 
-    def contact_stiffness(self, direction: np.ndarray) -> float:
-        """The tissue's stiffness [N/m] seen by the tool along ``direction`` (unit) over the
-        last step; 0 for an integrator without a system to probe (the explicit one: a haptic
-        loop then holds the frame's force between frames). The implicit solver probes its
-        system (``ImplicitSolver.contact_stiffness``)."""
-        return 0.0
+    def contact_response(self) -> tuple[np.ndarray, float] | None:
+        """The direction the tissue pushes the tool after the last step (unit, 0: none) and
+        its stiffness [N/m] along it; None for an integrator without a system to probe (the
+        explicit one: a haptic loop then holds the frame's force between frames). The
+        implicit solver probes its system (``ImplicitSolver.contact_response``)."""
+        return None
 
     def reset_counters(self) -> None:
         """Zeroes ``counters`` and ``wrench``."""

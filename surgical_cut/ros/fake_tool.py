@@ -6,8 +6,8 @@ Parameters (all ``--ros-args -p name:=value``): ``trajectory`` (incision, circle
 ``rate`` [Hz] (default 1000), ``speed`` [m/s] (0.02), ``depth`` [m] (0.010), ``seed`` (0),
 ``duration`` [s] (0: the trajectory's own length), ``scene`` (its tissue bounds place the
 path), ``frame_id`` ('tissue'), ``topic`` ('tool/measured_cp'), ``wait_for_subscriber`` [s]
-(10: the trajectory starts once ``subscribers`` (1) subscribers are matched, such as the node
-and a recorder; 0 starts at once, like a real device), ``lead_in`` [s] (1.0: the start pose
+(10: the trajectory starts once ``subscribers`` (2: the node and its haptic process)
+subscribers are matched, and a recorder makes 3; 0 starts at once, like a real device), ``lead_in`` [s] (1.0: the start pose
 is held that long first, while the subscriber's side of DDS discovery completes, so a
 scripted test loses no moving poses),
 ``ack_topic`` ('tool/servo_cf') and ``linger`` [s] (2.0): after the last pose it stays up
@@ -54,7 +54,6 @@ set per message.
 from __future__ import annotations
 
 import math
-import struct
 import sys
 import time
 
@@ -64,6 +63,7 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
+from msg_adapters import decode_wrench_force
 from surgical_cut import default_scene_path, load_scene
 from surgical_cut.haptics import HapticDevice, press_cut_withdraw
 from surgical_cut.trajectories import TRAJECTORIES, make_trajectory
@@ -124,28 +124,6 @@ class HandLoop:
         return positions
 
 
-def decode_wrench_force(data: bytes) -> tuple[int, str, np.ndarray]:
-    """geometry_msgs/WrenchStamped CDR bytes (either byte order) -> the stamp [ns], the
-    frame and the force [N] (3,); ValueError when they are not the type's. (A typed take
-    builds the message's Python objects: some 70 us a wrench, a tick's worth in a frame's
-    burst of answers; this is a few.)"""
-    try:
-        kind = data[1]
-        if data[0] != 0 or kind not in (0, 1):
-            raise ValueError(f"unknown CDR encapsulation {bytes(data[:2])!r}")
-        order = "<" if kind == 1 else ">"
-        sec, nanosec, length = struct.unpack_from(order + "iII", data, 4)
-        end = 16 + length
-        frame_id = bytes(data[16:end - 1]).decode("utf-8")
-        start = 4 + (end - 4 + 7) // 8 * 8  # doubles align to 8 after the encapsulation
-        values = struct.unpack_from(order + "6d", data, start)
-        if start + 48 != len(data) or length == 0 or nanosec >= 1_000_000_000:
-            raise ValueError("size or stamp does not match the message type")
-    except (IndexError, struct.error, UnicodeDecodeError) as exc:
-        raise ValueError(f"malformed message: {exc}") from None
-    return sec * 1_000_000_000 + nanosec, frame_id, np.array(values[:3])
-
-
 def _script_steps(duration: float, rate: float) -> int:
     """Device steps of ``duration`` [s] at ``rate`` [Hz] (a float product just above an
     integer does not add a step)."""
@@ -161,7 +139,7 @@ class FakeToolNode(Node):
         defaults = {"trajectory": "incision", "rate": 1000.0, "speed": 0.02, "depth": 0.010,
                     "seed": 0, "duration": 0.0, "scene": str(default_scene_path()),
                     "frame_id": "tissue", "topic": "tool/measured_cp",
-                    "wait_for_subscriber": 10.0, "lead_in": 1.0, "subscribers": 1,
+                    "wait_for_subscriber": 10.0, "lead_in": 1.0, "subscribers": 2,
                     "ack_topic": "tool/servo_cf", "linger": 2.0, "device": "",
                     "device_mass": 0.08, "hand_stiffness": 300.0, "hand_damping": 3.0,
                     "press_depth": 0.004, "cut_length": 0.02}

@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import math
 import sys
-import threading
 import time
 from array import array
 from collections import defaultdict
@@ -33,10 +32,10 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from msg_adapters import (POSE_DECODERS, DiagnosticStatus, LossCounter, PoseValidator,
-                          encode_diagnostics, encode_wrench_stamped)
+                          decode_wrench_force, encode_diagnostics)
 from surgical_cut import Simulation, default_scene_path, load_scene
 from surgical_cut.devices import DEVICES_HELP
-from surgical_cut.haptics import RENDER_MODES, HapticRenderer
+from surgical_cut.haptics import RENDER_MODES
 from surgical_cut.haptics.renderer import DEFAULT_MAX_STIFFNESS
 from surgical_cut.simulation import STAGES
 from surgical_cut.stamp_frames import StampFrames
@@ -47,7 +46,8 @@ from surgical_cut.viewers.style import CUT_RGBA, TISSUE_RGBA, blade_segment, too
 
 from .bag import BagWriter
 from .console import run_node
-from .haptic_loop import SWITCH_INTERVAL_S, HapticLoop
+from .haptic_process import HapticEndpoints, HapticProcess
+from .wrench_server import WrenchConfig, WrenchServer
 from .qos import DIAGNOSTICS_QOS, POSE_QOS, SURFACE_QOS, TOOL_QOS, WRENCH_QOS
 from .surface_output import SurfaceFrame, SurfaceOutput
 from .tool_markers import force_marker, status_text, tool_markers
@@ -86,6 +86,14 @@ def _number(name: str, low: float, high: float, low_included: bool = False):
                                                     else low < value) or not value <= high:
             return (f"{name} must be a number in {'[' if low_included else '('}{low:g}, "
                     f"{high:g}], got {value!r}")
+        return None
+    return check
+
+
+def _boolean(name: str):
+    def check(value) -> str | None:
+        if not isinstance(value, bool):
+            return f"{name} must be true or false, got {value!r}"
         return None
     return check
 
@@ -194,6 +202,10 @@ class SurgicalCutNode(Node):
              "local: each pose's wrench from the frame's local contact model and the force "
              "of cutting; hold: the frame's force until the next frame",
              _choice("haptic_mode", RENDER_MODES)),
+            ("haptic_process", True, True,
+             "Answer poses with wrenches in a process of the node's own, within a "
+             "millisecond whatever a frame does (false: in the node's thread, at the frames)",
+             _boolean("haptic_process")),
             ("haptic_max_stiffness", DEFAULT_MAX_STIFFNESS, True,
              "Stiffest contact and cutting spring rendered [N/m], in (0, 1e6]: what the "
              "device renders stably at its rate", _number("haptic_max_stiffness", 0.0, 1e6)),
@@ -254,12 +266,8 @@ class SurgicalCutNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.tool_pub = self.create_publisher(MarkerArray, p["tool_markers_topic"], TOOL_QOS)
         self.force_pub = self.create_publisher(Marker, p["force_topic"], TOOL_QOS)
-        self.renderer = HapticRenderer(p["haptic_mode"], 1.0 / float(p["frame_rate"]),
-                                       float(p["haptic_max_stiffness"]))
-        #: guards what the pose thread and the frames share: the stamps frames, the stream's
-        #: state (the simulation's queue is a deque, safe as it is)
-        self._input_lock = threading.Lock()
-        self._last_position: np.ndarray | None = None  # newest accepted tool position [m]
+        self._pose_sub = self.create_subscription(POSE_TYPES[self.pose_type], p["pose_topic"],
+                                                  self.take_pose, POSE_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
         validate_topic_name(p["pose_topic"])  # a clear error before the name is resolved
         self.pose_topic = self.resolve_topic_name(p["pose_topic"])
@@ -269,21 +277,21 @@ class SurgicalCutNode(Node):
         self._frames = StampFrames(self._period_ns(), max_gap_ns=int(self.stale_timeout * 1e9))
         self._frame_timer = self._create_frame_timer()
         self.wrench_rate = float(p["wrench_rate"])
-        #: the timer that sends the latest wrench at ``wrench_rate`` (None: one per pose)
+        #: the timer that sends the latest wrench at ``wrench_rate`` when the node answers
+        #: poses itself (None: one per pose, or the haptic process keeps the rate)
         self.wrench_timer = self.create_timer(1.0 / self.wrench_rate,
                                               self._publish_latest_wrench) \
-            if self.wrench_rate > 0 else None
+            if self.wrench_rate > 0 and not p["haptic_process"] else None
         self.create_timer(float(p["diagnostics_period"]), self.publish_diagnostics)
         self._last_pose_ns: int | None = None  # stamp of the newest accepted pose
         self._surface_stamp_ns: int | None = None  # ... of those the simulation has taken
         self._last_pose_wall = None  # monotonic time the newest accepted pose came
         self.stale = False
-        self.stale_events = self.wrenches = 0
+        self.stale_events = self.bursts = self.wrenches = 0
         self.queue_full = 0  # poses rejected because MAX_QUEUED_POSES were waiting
         self._pose_publishers = 0  # publishers matched on the pose topic, as of the last frame
         self.first_cut_frame_s: float | None = None  # the first frame that cut [s]
 
-        self._timings_lock = threading.Lock()  # the window and the run are written by two threads
         self._window: dict[str, list[float]] = defaultdict(list)  # since the last diagnostics
         self._window_start = self._stopwatch()
         self._window_frames = self._window_missed = self._window_poses = 0
@@ -313,10 +321,8 @@ class SurgicalCutNode(Node):
             CUT_RGBA, lambda exc: self.get_logger().error(f"publishing the surface: {exc!r}"))
         self._window_skipped = 0  # output.skipped at the window's start
         self.publish_surface()  # the rest shape, for whoever joins before the first frame
-        #: the pose subscription on its own node and thread (``take_pose`` runs there),
-        #: started last: a pose may come at once
-        self.haptics = HapticLoop(self, POSE_TYPES[self.pose_type], self.pose_topic,
-                                  self.take_pose)
+        self._force = np.zeros(3)  # the force of the newest wrench, tissue frame [N]
+        self._answers = self._start_answers(p)
 
     # -- parameters --------------------------------------------------------------------------
 
@@ -373,38 +379,27 @@ class SurgicalCutNode(Node):
 
     def take_pose(self, data: bytes, info: dict) -> None:
         """One pose message as it came (CDR bytes) with its rmw message info
-        (``publication_sequence_number``): what the pose subscription hands the node, on the
-        haptic loop's thread. It validates, counts and queues the pose, and answers it at
-        once with the wrench the renderer gives for it. Tests feed the node through it
-        without DDS."""
+        (``publication_sequence_number``): what the pose subscription hands the node. It
+        validates, counts and queues the pose; with ``haptic_process: false`` it also
+        answers it with its wrench (else the haptic process has answered it already). Tests
+        feed the node through it without DDS."""
         if self.bag is not None:
             self.bag.write(self.pose_topic, self.get_clock().now().nanoseconds, data)
-        with self._input_lock:
-            sample = self._accept(data, info)
-        if sample is not None and self.wrench_rate == 0:
-            self._publish_wrench(sample.stamp_ns, sample.position)
-            arrived = info.get("received_timestamp")
-            if arrived:  # the middleware's reception time, on the system clock [ns]
-                self._record({"wrench": (time.time_ns() - arrived) * 1e-9})
-
-    def _accept(self, data: bytes, info: dict):
-        """The pose validated, counted and queued (the sample), or None if rejected."""
         if self._pose_publishers <= 1:
             self.lost.receive(info.get("publication_sequence_number"))
         else:  # interleaved numbers of several publishers: gaps are no losses
             self.lost.restart()
         sample = self.poses.from_cdr(data, self._decode)
         if sample is None:
-            return None
+            return
         if self.pose_frame is not None:
             position, quat = self.pose_frame.apply(sample.position, sample.quat_xyzw)
             sample = sample._replace(position=position, quat_xyzw=quat)
         waiting = self.sim.queued_poses if self.frame_clock == "wall" else self._frames.poses
         if waiting >= MAX_QUEUED_POSES:
             self.queue_full += 1
-            return None
+            return
         self._last_pose_ns = sample.stamp_ns
-        self._last_position = np.asarray(sample.position, np.float64)
         self._last_pose_wall = self._stopwatch()
         if self.stale:
             self.stale = False
@@ -414,33 +409,73 @@ class SurgicalCutNode(Node):
         else:
             self._frames.push(sample.stamp_ns, sample)
         self._window_poses += 1
-        return sample
+        if isinstance(self._answers, WrenchServer):
+            answer = self._answers.answer(data)  # with a wrench_rate, the timer sends it
+            if answer is not None and self.wrench_rate == 0:
+                received = info.get("received_timestamp")
+                self._take_answers([answer + ((time.time_ns() - received) * 1e-9
+                                              if received else None,)], publish=True)
 
-    def _publish_wrench(self, stamp_ns: int, position: np.ndarray) -> None:
-        """The tissue's force on the tool [N] and torque about the tool tip [N m] at tool
-        position ``position`` [m] (tissue frame), from the renderer (the latest frame's
-        local model), in the frame the poses come in, stamped with the pose it answers."""
-        force, torque = self.renderer.wrench(position, stamp_ns * 1e-9)
-        if self.pose_frame is not None:
-            force, torque = self.pose_frame.to_frame(force), self.pose_frame.to_frame(torque)
-        self._publish(self.wrench_pub, encode_wrench_stamped(
-            force, torque, stamp_ns=stamp_ns, frame_id=self.pose_frame_id))
-        self.wrenches += 1
+    def _start_answers(self, p) -> HapticProcess | WrenchServer:
+        """What answers poses with wrenches: the haptic process (``haptic_process``), or
+        a ``WrenchServer`` in the node's own thread."""
+        config = WrenchConfig(self.pose_type, self.pose_frame_id,
+                              tuple(float(v) for v in p["pose_frame_transform"]),
+                              float(p["quaternion_tolerance"]), p["haptic_mode"],
+                              1.0 / self.frame_rate, float(p["haptic_max_stiffness"]))
+        if not p["haptic_process"]:
+            return WrenchServer(config)
+        endpoints = HapticEndpoints(f"{self.get_name()}_haptics", self.get_namespace(),
+                                    self.pose_topic, self.wrench_pub.topic_name,
+                                    self.context.get_domain_id(), self.wrench_rate)
+        try:
+            return HapticProcess(config, endpoints)
+        except RuntimeError as exc:
+            raise ParameterValueError(f"haptic_process: {exc}") from None
 
     def _publish_latest_wrench(self) -> None:
-        if self._last_pose_ns is not None:
-            self._publish_wrench(self._last_pose_ns, self._last_position)
+        """The newest pose's wrench again (``wrench_rate`` > 0, in the node's thread)."""
+        if (answer := self._answers.latest()) is not None:
+            self._take_answers([answer + (None,)], publish=True)
+
+    def _take_answers(self, answers, publish: bool = False) -> None:
+        """Wrench answers (stamp [ns], CDR bytes, seconds from the pose's reception or None)
+        counted, timed, recorded in the bag (and published, when the node answers itself);
+        the newest one's force is what the tool's force marker shows."""
+        for stamp_ns, data, late in answers:
+            if publish:
+                self.wrench_pub.publish(data)
+            if self.bag is not None:
+                self.bag.write(self.wrench_pub.topic_name, self.get_clock().now().nanoseconds,
+                               data)
+            if late is not None:
+                self._record({"wrench": late})
+        if answers:
+            self.wrenches += len(answers)
+            force = decode_wrench_force(answers[-1][1])[2]
+            self._force = force if self.pose_frame is None else self.pose_frame.rotation @ force
 
     def _on_reset(self, request, response):
-        with self._input_lock:
-            self.sim.reset()
-            self.poses.restart()
-            self._frames.restart()
-            self.renderer.reset()
+        self.sim.reset()
+        self.poses.restart()
+        self._frames.restart()
+        self._answers.reset()
         self._surface_stamp_ns = None
         response.success, response.message = True, "tissue reset to its rest shape"
         self.get_logger().info(response.message)
         return response
+
+    def _drain_poses(self) -> None:
+        """Takes every pose waiting in the subscription's queue. The executor takes one
+        message per subscription between timer callbacks, so a frame longer than the input's
+        period would otherwise see one pose per frame and the queue would overflow. A full
+        queue counts as a burst (poses may have been lost: ``lost`` counts them)."""
+        sub, n = self._pose_sub, 0
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                self.take_pose(*taken)
+                n += 1
+        self.bursts += n >= POSE_QOS.depth
 
     def _check_stale(self) -> None:
         """A stream silent for ``stale_timeout`` is stale: the tool is held where it was
@@ -466,9 +501,9 @@ class SurgicalCutNode(Node):
         frame on the wall clock, or every frame the poses' stamps have completed. Tests
         drive frames through it without a timer."""
         start = self._stopwatch()
-        self._pose_publishers = self.haptics.subscription.get_publisher_count()
-        with self._input_lock:
-            self._check_stale()
+        self._pose_publishers = self._pose_sub.get_publisher_count()
+        self._drain_poses()
+        self._check_stale()
         if self.frame_clock == "wall":
             self._run_frame(start, [])
             return
@@ -476,17 +511,14 @@ class SurgicalCutNode(Node):
         # would overflow the queue), for at most STAMPS_BATCH_S so that the diagnostics and
         # the reset service still get their turn.
         begin = start
-        while (poses := self._next_stamps_frame()) is not None:
+        while (poses := self._frames.next_frame()) is not None:
             for pose in poses:
                 self.sim.push_tool_pose(pose.stamp_s, pose.position, pose.quat_xyzw)
             self._run_frame(start, poses)
+            self._drain_poses()
             start = self._stopwatch()
             if start - begin > STAMPS_BATCH_S:
                 return
-
-    def _next_stamps_frame(self):
-        with self._input_lock:
-            return self._frames.next_frame()
 
     def _run_frame(self, start: float, poses) -> None:
         """One simulation frame of 1 / ``frame_rate`` seconds, then its surface; ``poses``:
@@ -495,7 +527,9 @@ class SurgicalCutNode(Node):
         newest = self._last_pose_ns if self.frame_clock == "wall" else \
             (poses[-1].stamp_ns if poses else None)
         stats = self.sim.step(1.0 / self.frame_rate)
-        self.renderer.update(self.sim.local_model())
+        self._answers.update(self.sim.local_model())
+        if isinstance(self._answers, HapticProcess):
+            self._take_answers(self._answers.take_answers())
         if newest is not None:
             self._surface_stamp_ns = newest
         timings = dict(stats.timings)
@@ -511,7 +545,7 @@ class SurgicalCutNode(Node):
         timings["frame"] = self._stopwatch() - start
         if self.foxglove is not None:
             self.foxglove.show_simulation(self.sim, stats, stamp_ns=self._surface_stamp_ns,
-                                          timings=timings, force=self.renderer.latest[0])
+                                          timings=timings, force=self._force)
         self.frames += 1
         self._window_frames += 1
         self._window_missed += timings["frame"] > 1.0 / self.frame_rate
@@ -537,17 +571,15 @@ class SurgicalCutNode(Node):
                                            frame_id=self.frame_id))
         self._publish(self.tool_pub, serialize_message(markers))
         self._publish(self.force_pub, serialize_message(force_marker(
-            pose.position, self.renderer.latest[0], stamp_ns=stamp_ns,
+            pose.position, self._force, stamp_ns=stamp_ns,
             frame_id=self.frame_id)))
 
     def _record(self, timings: dict) -> None:
-        """Stage timings [s] into the diagnostics' window and the run's summary (from the
-        frames' thread and the pose thread)."""
-        with self._timings_lock:
-            for stage, seconds in timings.items():
-                self._window[stage].append(seconds)
-                if self.summary_file:
-                    self._run[stage].append(seconds)
+        """Stage timings [s] into the diagnostics' window and the run's summary."""
+        for stage, seconds in timings.items():
+            self._window[stage].append(seconds)
+            if self.summary_file:
+                self._run[stage].append(seconds)
 
     def _record_output(self) -> None:
         """The output thread's timings of the surfaces sent since (diagnostics, shutdown)."""
@@ -594,6 +626,7 @@ class SurgicalCutNode(Node):
             ("poses_lost", str(self.lost.lost)),
             ("startup_s", f"{self.startup_s:.2f}"),
             ("kernels_s", f"{sim.kernels_s:.2f}"),
+            ("bursts", str(self.bursts)),
             ("wrenches_published", str(self.wrenches)),
             ("bonds_severed", str(sim.bonds_severed)),
             ("pieces", str(sim.pieces)),
@@ -606,9 +639,7 @@ class SurgicalCutNode(Node):
         values += [(k, str(v)) for k, v in self._cut_totals.items()]
         values += [(f"poses_rejected_{reason}", str(n)) for reason, n in
                    sorted(self.rejected.items())]
-        with self._timings_lock:
-            window = self._summarize(self._window)
-        for stage, s in window.items():
+        for stage, s in self._summarize(self._window).items():
             values += [(f"{stage}_ms_{k[:-3]}", f"{s[k]:.3f}")
                        for k in ("median_ms", "p95_ms", "p99_ms", "max_ms")]
         if self._window_missed:
@@ -646,8 +677,7 @@ class SurgicalCutNode(Node):
         window (the diagnostics timer's callback)."""
         self._publish(self.diag_pub, encode_diagnostics(
             [self.diagnostic_status()], stamp_ns=self.get_clock().now().nanoseconds))
-        with self._timings_lock:
-            self._window.clear()
+        self._window.clear()
         self._window_start = self._stopwatch()
         self._window_frames = self._window_missed = self._window_poses = 0
         self._window_skipped = self.output.skipped
@@ -655,10 +685,6 @@ class SurgicalCutNode(Node):
     @staticmethod
     def _summarize(samples) -> dict:
         return summarize({stage: samples[stage] for stage in FRAME_STAGES if stage in samples})
-
-    def _run_stages(self) -> dict:
-        with self._timings_lock:
-            return self._summarize(self._run)
 
     def timing_summary(self) -> dict:
         """The whole run: per-stage median/p95/max [ms], frame and pose counts, device."""
@@ -679,13 +705,16 @@ class SurgicalCutNode(Node):
             1e3 * self.first_cut_frame_s,
             "triangles": int(len(self.sim.surface()[1])),
             "phyxels": self.sim.phyxel_count,
-            "stages": self._run_stages(),
+            "stages": self._summarize(self._run),
         }
 
     def close(self) -> None:
-        """At shutdown: the pose thread stopped, the last surface out, the timing summary
-        (if asked for) and the session bag, finished."""
-        self.haptics.close()
+        """At shutdown: the haptic process stopped (its last answers counted and recorded),
+        the last surface out, the timing summary (if asked for) and the session bag,
+        finished."""
+        if isinstance(self._answers, HapticProcess):
+            self._answers.close()
+            self._take_answers(self._answers.take_answers())
         self.output.close()
         self._record_output()
         if self.summary_file:
@@ -698,7 +727,8 @@ class SurgicalCutNode(Node):
             self.foxglove.close()
 
     def destroy_node(self) -> None:
-        self.haptics.close()
+        if isinstance(self._answers, HapticProcess):
+            self._answers.close()
         self.output.close()
         if self.foxglove is not None:
             self.foxglove.close()
@@ -706,10 +736,7 @@ class SurgicalCutNode(Node):
 
 
 def main(args=None) -> int:
-    """Console script: runs the node until Ctrl-C or SIGTERM; exits 2 for unusable settings.
-    The interpreter switches threads every ``SWITCH_INTERVAL_S``, so that the haptic loop
-    answers a pose within a millisecond while a frame runs."""
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    """Console script: runs the node until Ctrl-C or SIGTERM; exits 2 for unusable settings."""
     return run_node("surgical_cut_node", SurgicalCutNode, args=args,
                     finish=SurgicalCutNode.close)
 

@@ -4,7 +4,9 @@ Parameters (``--ros-args -p name:=value``): ``bag`` (a rosbag2 folder), ``topic`
 pose topic; default the first PoseStamped or TransformStamped topic in it),
 ``output_topic`` (default the recorded name), ``factor`` (1.0: the original timing; 2.0
 twice as fast), ``fast`` (false; true: as fast as the node takes them, in batches of
-``batch`` poses, each sent once the node has answered the last one on ``ack_topic``),
+``batch`` poses, each sent once the node has answered the last one on ``ack_topic``: the
+node must answer as it takes them, ``haptic_process:=false``, as its haptic process answers
+each pose at once),
 ``ack_topic`` (``tool/servo_cf``), ``wait_for_subscriber`` [s] (10). Either way it exits
 only once the node has answered the last pose on ``ack_topic`` (or ``ACK_TIMEOUT_S`` has
 passed), so that a best-effort node still takes the last poses from this process.

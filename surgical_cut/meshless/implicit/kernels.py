@@ -405,7 +405,8 @@ def prescribe_contact_probe(normal: wp.array(dtype=wp.vec3), direction: wp.vec3,
 
 
 @wp.kernel
-def sum_contact_reaction(reaction: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3)):
-    """total[0] += the tool's reaction [N s] summed over the phyxels (0 off contact)."""
+def sum_vectors(values: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3)):
+    """total[0] += the sum of ``values`` (the contact normals or the tool's reactions,
+    0 off contact)."""
     j = wp.tid()
-    wp.atomic_add(total, 0, reaction[j])
+    wp.atomic_add(total, 0, values[j])

@@ -48,7 +48,7 @@ from .coarse import CoarseSpace
 from .kernels import (advance_implicit_phyxels, apply_implicit_matrix, apply_phyxel_stiffness,
                       compute_implicit_block_inverse, compute_implicit_rhs,
                       compute_phyxel_tangents, predict_tool_contact, prescribe_contact_probe,
-                      sum_contact_reaction, sum_lanes)
+                      sum_lanes, sum_vectors)
 
 __all__ = ["ImplicitSolver", "SolveRecord", "IMPLICIT_STEP", "IMPLICIT_SPEED_LIMIT",
            "CONTACT_MARGIN_SPACINGS", "PRODUCT_LANES", "PROBE_DISPLACEMENT",
@@ -65,10 +65,10 @@ IMPLICIT_SPEED_LIMIT = 5.0
 #: within this many spacings of it (and keeps pressing): the tool may draw back a little
 #: without the tissue letting go in a jitter.
 CONTACT_MARGIN_SPACINGS = 0.25
-#: The tool's displacement [m] that ``contact_stiffness`` probes with (the probe is linear:
+#: The tool's displacement [m] that ``contact_response`` probes with (the probe is linear:
 #: a size near a frame's motion keeps CG's numbers in the range of a step's).
 PROBE_DISPLACEMENT = 1e-4
-#: CG iterations of ``contact_stiffness``'s probe.
+#: CG iterations of ``contact_response``'s probe.
 PROBE_ITERATIONS = 3
 #: Threads a phyxel in the gather of A x (``apply_implicit_matrix``), by device: a GPU's
 #: threads are few at 100k phyxels, and a phyxel's 32 reverse slots are a long chain of
@@ -146,7 +146,7 @@ class ImplicitSolver(SolverBase):
         self._cg = ConjugateGradients(model.count, d, self.lanes, self._padded)
         self._coarse = CoarseSpace(model, coarse)
         self._dt = 0.0  # the step the matrix stands for
-        self._probe_total = wp.zeros(1, dtype=wp.vec3, device=d)  # contact_stiffness's sum
+        self._probe_total = wp.zeros(1, dtype=wp.vec3, device=d)  # contact_response's sums
         self._probe_counters = wp.zeros(4, dtype=wp.int32, device=d)  # counted nowhere
         #: sum m |g|^2 [kg m^2/s^4]: the gravity step's r.z is this times dt^2
         g = np.array(self.gravity, np.float64)
@@ -226,39 +226,51 @@ class ImplicitSolver(SolverBase):
                            self.counters], device=d)
         self.pieces.project(state_out, dt)
 
-    def contact_stiffness(self, direction: np.ndarray) -> float:
-        """The tissue's stiffness [N/m] seen by the tool along ``direction`` (3,) (unit) over
-        the last step: moving the tool by s along it changes the tissue's force on the tool
-        by about -k s along it (0 when nothing pressed on the tool).
+    def contact_response(self) -> tuple[np.ndarray, float]:
+        """How the tissue holds the tool after the last step: the direction it pushes the
+        tool (3,) (unit: away from the phyxels CG held on the tool, against the mean of
+        their contact normals; 0 when it held none) and the tissue's stiffness k [N/m] along
+        it (moving the tool by s along it changes the tissue's force on the tool by about
+        -k s along it).
 
-        It is the step's own system probed: the phyxels CG held on the tool are moved along
-        their normals as the tool moving along ``direction`` would move them, nothing else is
-        loaded, and CG solves A dv = 0 for the rest of the body; the reaction on the tool,
-        over the step, is k. That is the Schur complement of A on the contact (the tangent
-        stiffness of the body with everything off the contact free to follow, plus the
-        inertia M (1 + c dt) / dt^2 of one step). ``PROBE_ITERATIONS`` of CG: block-Jacobi
-        CG resolves the stiff, local modes first, and those are what the tool feels (on the
-        default scene k is then within about a fifth of the converged value, above it). It
-        overwrites CG's work vectors, so it is called after the step, never in a graph, and
-        its iterations count nowhere; one read-back.
+        k is the step's own system probed: the phyxels held on the tool are moved along
+        their normals as the tool moving along that direction would move them, nothing else
+        is loaded, and CG solves A dv = 0 for the rest of the body; the reaction on the
+        tool, over the step, is k. That is the Schur complement of A on the contact (the
+        tangent stiffness of the body with everything off the contact free to follow, plus
+        the inertia M (1 + c dt) / dt^2 of one step). ``PROBE_ITERATIONS`` of CG:
+        block-Jacobi CG resolves the stiff, local modes first, and those are what the tool
+        feels (k is then above the converged value: by 30 % on the default scene, 38 % on a
+        block of 10 mm phyxels; a stiffer contact is the safe side for a haptic loop, and
+        the renderer caps it). It overwrites
+        CG's work vectors, so it is called after the step, never in a graph, and its
+        iterations count nowhere; two read-backs.
         """
         m = self.model
         if m.count == 0 or self._dt <= 0.0:
-            return 0.0
+            return np.zeros(3), 0.0
         cg = self._cg
         dt = self._dt
-        unit = np.asarray(direction, np.float64)
+        self._probe_total.zero_()
+        wp.launch(sum_vectors, dim=m.count, inputs=[cg.normal], outputs=[self._probe_total],
+                  device=m.device)
+        held = self._probe_total.numpy()[0].astype(np.float64)
+        size = float(np.linalg.norm(held))
+        if size == 0.0:
+            return np.zeros(3), 0.0
+        push = -held / size
         wp.launch(prescribe_contact_probe, dim=m.count,
-                  inputs=[cg.normal, wp.vec3(*unit), PROBE_DISPLACEMENT / dt],
+                  inputs=[cg.normal, wp.vec3(*push), PROBE_DISPLACEMENT / dt],
                   outputs=[cg.rhs, cg.dv], device=m.device)
         coarse = self._coarse if self._coarse.ready(dt) else None
         cg.solve(self._apply_matrix, self.tolerance ** 2, 0.0, PROBE_ITERATIONS, coarse,
                  self._probe_counters)
         self._probe_total.zero_()
-        wp.launch(sum_contact_reaction, dim=m.count, inputs=[cg.reaction],
+        wp.launch(sum_vectors, dim=m.count, inputs=[cg.reaction],
                   outputs=[self._probe_total], device=m.device)
         reaction = self._probe_total.numpy()[0].astype(np.float64)
-        return max(0.0, -float(reaction @ unit) / (dt * PROBE_DISPLACEMENT))
+        # the probe moved the tool by s along push (out of the tissue): its push fell by k s
+        return push, max(0.0, -float(reaction @ push) / (dt * PROBE_DISPLACEMENT))
 
     def stiffness_action(self, p: np.ndarray, state: State) -> np.ndarray:
         """K p [N] (N, 3) for displacements ``p`` [m] (N, 3) about ``state``: the tangent

@@ -1,0 +1,207 @@
+"""The node's haptic process (``HapticProcess``): the wrench answers in a process of their
+own, beside the node's.
+
+A haptic device waits for each pose's wrench, and the answer must go out within a
+millisecond whatever a frame is doing. In the node's own process it cannot: a frame
+launches hundreds of short kernels, each releasing the interpreter lock and taking it back
+at once, and a thread waiting for the lock loses that race for tens of milliseconds (the
+convoy effect; a pose thread measured 38 to 53 ms p99 late beside the default scene's
+frames). So the answers run in a child process with their own interpreter: it subscribes to
+the pose topic itself (DDS delivers each pose to the node and to it), answers each pose
+with ``WrenchServer`` (the renderer and the latest frame's local model), publishes the
+wrench, and reports each answer to the node (its stamp, its bytes and how long after the
+pose's reception it went out), which counts them, times them and records them in its bag.
+The node sends it each frame's ``LocalModel`` and its resets over a pipe.
+
+The child exits when the node says so, or when the pipe breaks (the node is gone, even
+killed); it ignores Ctrl-C, which the node handles.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import signal
+import time
+from dataclasses import dataclass
+
+from .wrench_server import WrenchConfig, WrenchServer
+
+__all__ = ["HapticProcess", "HapticEndpoints", "WrenchAnswer"]
+
+#: [s] how long the node waits for the child to be ready (its imports, its DDS node).
+READY_TIMEOUT_S = 60.0
+#: [ns] the child's longest wait for a pose before it looks at the pipe again.
+_WAIT_NS = 20_000_000
+
+#: One answer as the child reports it: the pose's stamp [ns], the WrenchStamped CDR bytes
+#: and the seconds from the pose's reception by the middleware to the wrench's publication
+#: (None when the middleware gave no reception stamp).
+WrenchAnswer = tuple[int, bytes, "float | None"]
+
+
+@dataclass(frozen=True)
+class HapticEndpoints:
+    """Where the child sits in the ROS graph: its node's ``name`` and ``namespace``, the
+    resolved ``pose_topic`` and ``wrench_topic``, the pose message type's name
+    (``pose_type``), the ``domain_id`` and ``wrench_rate`` [Hz] (0: one wrench per pose,
+    else the newest pose's at that rate)."""
+
+    name: str
+    namespace: str
+    pose_topic: str
+    wrench_topic: str
+    domain_id: int
+    wrench_rate: float
+
+
+class HapticProcess:
+    """The child process that answers poses with wrenches, seen from the node.
+
+    Args:
+        config: the answers' settings.
+        endpoints: the child's place in the ROS graph.
+
+    Raises:
+        RuntimeError: the child did not come up (with its reason).
+    """
+
+    def __init__(self, config: WrenchConfig, endpoints: HapticEndpoints):
+        context = multiprocessing.get_context("spawn")
+        self._conn, child = context.Pipe()
+        self._process = context.Process(target=serve, args=(config, endpoints, child),
+                                        name="surgical_cut haptics", daemon=True)
+        self._process.start()
+        child.close()
+        self._closed = False
+        if not self._conn.poll(READY_TIMEOUT_S):
+            self.close()
+            raise RuntimeError(f"the haptic process was not ready in {READY_TIMEOUT_S:g} s")
+        reply = self._conn.recv()
+        if reply[0] != "ready":
+            self.close()
+            raise RuntimeError(f"the haptic process failed: {reply[1]}")
+
+    @property
+    def alive(self) -> bool:
+        """Whether the child is running."""
+        return self._process.is_alive()
+
+    def update(self, model) -> None:
+        """Sends a frame's ``LocalModel``."""
+        self._send(("model", model))
+
+    def reset(self) -> None:
+        """The simulation was reset (the child forgets the model and the last stamp)."""
+        self._send(("reset",))
+
+    def take_answers(self) -> list[WrenchAnswer]:
+        """The answers the child reported since the last call, oldest first."""
+        answers: list[WrenchAnswer] = []
+        try:
+            while self._conn.poll():
+                answers.extend(self._conn.recv())
+        except (EOFError, OSError):  # the child is gone: what came is all there is
+            pass
+        return answers
+
+    def close(self) -> None:
+        """Stops the child (it finishes the answer it is on) and waits for it."""
+        if self._closed:
+            return
+        self._closed = True
+        self._send(("stop",))
+        self._process.join(5.0)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join()
+        self._conn.close()
+
+    def _send(self, message) -> None:
+        try:
+            self._conn.send(message)
+        except (BrokenPipeError, OSError):  # the child died: the node reports it (alive)
+            pass
+
+
+def serve(config: WrenchConfig, endpoints: HapticEndpoints, conn) -> None:
+    """The child's body: a DDS node that answers poses until told to stop."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node stops the child
+    import rclpy
+    from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
+    from rclpy.context import Context
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+
+    from .qos import POSE_QOS, WRENCH_QOS
+
+    context = Context()
+    try:
+        rclpy.init(context=context, domain_id=endpoints.domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        node = Node(endpoints.name, namespace=endpoints.namespace, context=context,
+                    start_parameter_services=False)
+        types = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
+        sub = node.create_subscription(types[config.pose_type], endpoints.pose_topic,
+                                       lambda _: None, POSE_QOS, raw=True)
+        pub = node.create_publisher(WrenchStamped, endpoints.wrench_topic, WRENCH_QOS)
+        server = WrenchServer(config)
+    except Exception as exc:  # noqa: BLE001 - whatever it is, the node reports it
+        conn.send(("error", repr(exc)))
+        context.try_shutdown()
+        return
+    conn.send(("ready",))
+    try:
+        _answer_poses(server, sub, pub, conn, context, endpoints.wrench_rate, _rclpy)
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
+def _answer_poses(server: WrenchServer, sub, pub, conn, context, rate: float, _rclpy) -> None:
+    """The child's loop: the node's messages, then every pose that came, each answered at
+    once (or, with a ``rate``, the newest pose's wrench at that rate)."""
+    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+    period_ns = int(1e9 / rate) if rate > 0 else 0
+    next_ns = time.monotonic_ns() + period_ns
+    while context.ok():
+        try:
+            while conn.poll():
+                message = conn.recv()
+                if message[0] == "stop":
+                    return
+                if message[0] == "model":
+                    server.update(message[1])
+                elif message[0] == "reset":
+                    server.reset()
+        except (EOFError, OSError):  # the node is gone
+            return
+        wait_ns = _WAIT_NS if not period_ns else max(0, next_ns - time.monotonic_ns())
+        wait_set.clear_entities()
+        with sub.handle:
+            wait_set.add_subscription(sub.handle)
+            wait_set.wait(min(wait_ns, _WAIT_NS))
+        answers: list[WrenchAnswer] = []
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+                data, info = taken
+                answer = server.answer(data)
+                if answer is not None and not period_ns:
+                    pub.publish(answer[1])
+                    answers.append(_report(answer, info.get("received_timestamp")))
+        if period_ns and time.monotonic_ns() >= next_ns:
+            next_ns += period_ns
+            if (answer := server.latest()) is not None:
+                pub.publish(answer[1])
+                answers.append((answer[0], answer[1], None))
+        if answers:
+            try:
+                conn.send(answers)
+            except (BrokenPipeError, OSError):
+                return
+
+
+def _report(answer: tuple[int, bytes], received_ns: int | None) -> WrenchAnswer:
+    """An answer as the node gets it, timed from the pose's reception (system clock)."""
+    late = (time.time_ns() - received_ns) * 1e-9 if received_ns else None
+    return answer[0], answer[1], late
