@@ -153,6 +153,7 @@ def make_node(rclpy_context):
         # the node answers poses itself unless a test asks for its haptic process: take_pose
         # then publishes the wrench, and no child process starts per node
         params.setdefault("haptic_process", False)
+        params.setdefault("frame_niceness", 0)  # the test process's own thread: left as it is
         made.append(SurgicalCutNode(stopwatch=stopwatch, context=rclpy_context,
                                     parameter_overrides=[Parameter(name, value=value)
                                                          for name, value in params.items()]))

@@ -52,6 +52,8 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=3.0, help="seconds of tool motion")
     ap.add_argument("--tool", choices=("incision", "hand"), default="incision",
                     help="the fake tool's scripted incision, or its hand on a device")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a node parameter (repeatable), e.g. frame_niceness:=0")
     args = ap.parse_args()
 
     import rclpy
@@ -83,7 +85,8 @@ def main() -> int:
         QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
     node = subprocess.Popen([sys.executable, "-m", "surgical_cut.ros.node", "--ros-args",
                              "-p", f"device:={args.device}", "-p", f"summary_file:={summary}",
-                             "-p", f"frame_rate:={FRAME_RATE}"], env=env)
+                             "-p", f"frame_rate:={FRAME_RATE}",
+                             *(a for param in args.param for a in ("-p", param))], env=env)
     tool = None
     try:
         end = time.monotonic() + 180
@@ -135,7 +138,8 @@ def main() -> int:
         f"Machine: {describe()}. Device: {stages['device']}. Default scene "
         f"({stages['phyxels']} phyxels), {what} at {POSE_RATE / 1e3:g} kHz, frames "
         f"at {FRAME_RATE:g} Hz on the wall clock; node (and its haptic process), fake tool "
-        f"and this listener share the machine; code at commit {commit()}. Regenerate: "
+        f"and this listener share the machine; code at commit {commit()}"
+        + "".join(f", node parameter `{param}`" for param in args.param) + ". Regenerate: "
         f"`.venv/bin/python -m bench latency{' --tool hand' if args.tool == 'hand' else ''}`.",
         "",
         "| from a pose's publication to | poses | median ms | p95 ms | p99 ms | max ms |",

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from array import array
@@ -86,6 +87,14 @@ def _number(name: str, low: float, high: float, low_included: bool = False):
                                                     else low < value) or not value <= high:
             return (f"{name} must be a number in {'[' if low_included else '('}{low:g}, "
                     f"{high:g}], got {value!r}")
+        return None
+    return check
+
+
+def _integer(name: str, low: int, high: int):
+    def check(value) -> str | None:
+        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+            return f"{name} must be an integer in [{low}, {high}], got {value!r}"
         return None
     return check
 
@@ -206,6 +215,10 @@ class SurgicalCutNode(Node):
              "Answer poses with wrenches in a process of the node's own, within a "
              "millisecond whatever a frame does (false: in the node's thread, at the frames)",
              _boolean("haptic_process")),
+            ("frame_niceness", 5, True,
+             "Niceness added to the node's frame thread, [0, 19]: the haptic process, a "
+             "device's driver and the viewers get the CPU before the frames",
+             _integer("frame_niceness", 0, 19)),
             ("haptic_max_stiffness", DEFAULT_MAX_STIFFNESS, True,
              "Stiffest contact and cutting spring rendered [N/m], in (0, 1e6]: what the "
              "device renders stably at its rate", _number("haptic_max_stiffness", 0.0, 1e6)),
@@ -323,6 +336,8 @@ class SurgicalCutNode(Node):
         self.publish_surface()  # the rest shape, for whoever joins before the first frame
         self._force = np.zeros(3)  # the force of the newest wrench, tissue frame [N]
         self._answers = self._start_answers(p)
+        if p["frame_niceness"]:  # after the haptic process started: it keeps its own
+            os.nice(int(p["frame_niceness"]))
 
     # -- parameters --------------------------------------------------------------------------
 
