@@ -155,7 +155,7 @@ def main() -> int:
         "Goal for the wrench: p99 within 1 ms of the pose's arrival: "
         + ("met" if inside["p99_ms"] <= 1.0 else "**missed**")
         + f" ({inside['p99_ms']:.2f} ms; the node's `wrench` stage, from the middleware's "
-        "reception stamp to the publication, on the node's pose thread). The round trip "
+        "reception stamp to the publication, in the node's haptic process). The round trip "
         "adds the two DDS hops and the listener's own turn.",
         "",
         f"Goal: p99 below two frame periods ({2 * period:.1f} ms). "
@@ -169,7 +169,7 @@ def main() -> int:
         "",
         "Where a frame's time goes (the node's own timings of the same run; `poses` is the "
         "frame's own take of the queued poses, `cut` to `haptics` the simulation step, `wrench` "
-        "each pose's answer on the pose thread):",
+        "each pose's answer in the haptic process):",
         "",
         "| stage | samples | median ms | p95 ms | p99 ms | max ms |",
         "|---|---|---|---|---|---|",
