@@ -6,6 +6,7 @@
 - ``convergence``: CG iterations of the implicit solver's preconditioners;
 - ``accuracy``: against references (scikit-fem, manifold3d, Embree);
 - ``peers``: against another solver a user could pick (Newton);
+- ``robustness``: the inputs given bad bytes (the pose decoders fuzzed);
 - ``suite``: the benchmark suite and its report (``scripts/bench``);
 - ``checks``: pass/fail checks on a GPU machine.
 

@@ -30,6 +30,7 @@ BENCHES = {
     "occlusion_compare": "bench.accuracy.occlusion_compare",
     "haptic_feedback": "bench.haptics.feedback",
     "newton_peer": "bench.peers.newton_peer",
+    "fuzz_poses": "bench.robustness.fuzz_poses",
     "gpu_check": "bench.checks.gpu_check",
 }
 PROG = "python -m bench"

@@ -7,6 +7,7 @@ subscription takes: no Python message object is built at 1 kHz) or as message ob
 
 from __future__ import annotations
 
+import math
 import struct
 from collections import Counter
 from typing import Any, Callable, NamedTuple
@@ -16,7 +17,7 @@ import numpy as np
 __all__ = ["ToolPoseSample", "PoseMessage", "PoseValidator", "LossCounter", "decode_pose_stamped",
            "decode_transform_stamped", "POSE_DECODERS", "REJECT_NON_FINITE",
            "REJECT_QUATERNION", "REJECT_MALFORMED", "REJECT_FRAME", "REJECT_BACKWARDS",
-           "REJECT_DUPLICATE"]
+           "REJECT_DUPLICATE", "REJECT_WORKSPACE"]
 
 REJECT_NON_FINITE = "non_finite"
 REJECT_QUATERNION = "non_unit_quaternion"
@@ -24,6 +25,7 @@ REJECT_MALFORMED = "malformed"
 REJECT_FRAME = "wrong_frame"
 REJECT_BACKWARDS = "stamp_backwards"
 REJECT_DUPLICATE = "stamp_duplicate"
+REJECT_WORKSPACE = "out_of_workspace"
 
 
 class ToolPoseSample(NamedTuple):
@@ -85,22 +87,27 @@ class PoseValidator:
 
     Rejected: bytes that are not the message type; non-finite values; quaternions farther
     than ``quaternion_tolerance`` from unit length (a broken driver, not round-off; closer
-    ones are normalised); a ``frame_id`` other than ``frame_id`` (when given); a stamp
-    before the last accepted one, or equal to it (a driver replaying or repeating itself:
-    the blade would sweep backwards in time).
+    ones are normalised); a ``frame_id`` other than ``frame_id`` (when given); a position
+    ``reaches`` refuses (when given: a finite but absurd one, which the blade's sweep to it
+    could not take); a stamp before the last accepted one, or equal to it (a driver
+    replaying or repeating itself: the blade would sweep backwards in time).
 
     Args:
         quaternion_tolerance: largest accepted | |q| - 1 |, > 0.
         frame_id: the frame poses must be in; None accepts any.
+        reaches: whether a position [m] (3,), in the message's frame, is one the caller
+            can take; None accepts any finite one.
 
     ``accepted`` counts accepted poses and ``rejected`` the others by reason.
     """
 
-    def __init__(self, quaternion_tolerance: float = 1e-2, frame_id: str | None = None):
+    def __init__(self, quaternion_tolerance: float = 1e-2, frame_id: str | None = None,
+                 reaches: Callable[[np.ndarray], bool] | None = None):
         if not quaternion_tolerance > 0:
             raise ValueError(f"quaternion_tolerance must be > 0, got {quaternion_tolerance!r}")
         self.quaternion_tolerance = quaternion_tolerance
         self.frame_id = frame_id
+        self.reaches = reaches
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
         self._last_stamp_ns: int | None = None
@@ -137,11 +144,13 @@ class PoseValidator:
         q = np.array(msg.quat_xyzw, dtype=np.float64)
         if not (np.isfinite(p).all() and np.isfinite(q).all()):
             return self._reject(REJECT_NON_FINITE)
-        norm = float(np.sqrt(q @ q))
+        norm = math.hypot(*q)  # no overflow warning for huge components
         if not abs(norm - 1.0) <= self.quaternion_tolerance:
             return self._reject(REJECT_QUATERNION)
         if self.frame_id is not None and msg.frame_id != self.frame_id:
             return self._reject(REJECT_FRAME)
+        if self.reaches is not None and not self.reaches(p):
+            return self._reject(REJECT_WORKSPACE)
         if self._last_stamp_ns is not None and msg.stamp_ns <= self._last_stamp_ns:
             return self._reject(REJECT_DUPLICATE if msg.stamp_ns == self._last_stamp_ns
                                 else REJECT_BACKWARDS)

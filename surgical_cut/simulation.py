@@ -65,6 +65,9 @@ SLEEP_FRAMES = 10
 #: PARK_CHECK_FRAMES frames while a free piece exists.
 PARK_CHECK_FRAMES = 10
 
+#: [m] how far from the tissue's centre a tool pose may be (``Simulation.reaches``).
+WORKSPACE_RADIUS_M = 2.0
+
 #: Stage names in frame order (``haptics``: the frame's local model for the haptic loop,
 #: ``LocalModel``); the ROS node appends its own.
 STAGES = ("poses", "cut", "occlusion", "model", "substeps", "surface", "haptics")
@@ -172,8 +175,9 @@ class Simulation:
             quat_xyzw: tool orientation, unit quaternion (x, y, z, w).
 
         Raises:
-            ValueError: wrong shapes, non-finite values or a quaternion that is not unit
-                (within 1e-3); callers that must not raise validate first (msg_adapters).
+            ValueError: wrong shapes, non-finite values, a quaternion that is not unit
+                (within 1e-3) or a position out of reach (``reaches``); callers that must
+                not raise validate first (msg_adapters).
         """
         p = np.asarray(position_xyz, dtype=np.float64)
         q = np.asarray(quat_xyzw, dtype=np.float64)
@@ -184,7 +188,18 @@ class Simulation:
             raise ValueError("tool pose has non-finite values")
         if abs(np.linalg.norm(q) - 1.0) > 1e-3:
             raise ValueError(f"quaternion norm is {np.linalg.norm(q):.6f}, expected 1")
+        if not self.reaches(p):
+            raise ValueError(f"tool position {p.tolist()} m is farther than "
+                             f"{WORKSPACE_RADIUS_M:g} m from the tissue")
         self._queue.append(ToolPose(float(stamp_s), p, q / np.linalg.norm(q)))
+
+    def reaches(self, position_xyz: Sequence[float]) -> bool:
+        """Whether a tool position [m] (3,), tissue frame, is within ``WORKSPACE_RADIUS_M``
+        of the tissue's centre: farther, it is no surgical tool's, and the blade's sweep to
+        it would take more stations than memory holds."""
+        offset = np.asarray(position_xyz, np.float64) - self.scene.bounds.mean(axis=0)
+        return bool(np.isfinite(offset).all() and np.abs(offset).max() <= WORKSPACE_RADIUS_M
+                    and np.linalg.norm(offset) <= WORKSPACE_RADIUS_M)  # no overflow first
 
     # -- the frame ---------------------------------------------------------------------------
 

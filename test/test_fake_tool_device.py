@@ -22,6 +22,7 @@ from surgical_cut.ros.qos import SURFACE_QOS, WRENCH_QOS
 
 STARTUP_S = 90.0
 RATE = 1000.0
+SLOW_CUT = 0.005  # [m/s] the hand test's cut
 TOP = np.array([0.0, -0.01, 0.01])  # the default block's top face, 10 mm before its middle
 
 
@@ -175,8 +176,10 @@ def test_hand_on_the_fake_tool_feels_the_node_and_publishes_its_whole_script(
     try:  # the node is ready once it publishes its rest shape
         assert spin_until(client, lambda: meshes or node_proc.poll() is not None, STARTUP_S)
         assert node_proc.poll() is None, node_proc.stderr.read()[-3000:]
-        tool = processes("surgical_cut.ros.fake_tool", {"device": "hand", "rate": RATE},
-                         env=ros_env)
+        # a slow cut (4 s) so that frames run while the blade is in the tissue, even on a
+        # machine whose other core is busy
+        tool = processes("surgical_cut.ros.fake_tool", {"device": "hand", "rate": RATE,
+                                                        "speed": SLOW_CUT}, env=ros_env)
         assert spin_until(client, lambda: tool.poll() is not None
                           or node_proc.poll() is not None, 120.0), "the fake tool hangs"
         assert node_proc.poll() is None, node_proc.stderr.read()[-3000:]
@@ -190,10 +193,10 @@ def test_hand_on_the_fake_tool_feels_the_node_and_publishes_its_whole_script(
     assert done, err
     ticks, steps, wrenches = (int(done[i]) for i in (1, 2, 3))
     peak, work = float(done[4]), float(done[5])
-    duration = press_cut_withdraw(TOP).duration  # 2.75 s with the defaults
+    duration = press_cut_withdraw(TOP, speed=SLOW_CUT).duration  # 5.75 s
     lead_in = 1.0  # the fake tool's default
     # the whole script, after the held lead-in
     assert steps == round(duration * RATE)
     assert 0 < ticks - duration * RATE <= lead_in * RATE + 1
     assert wrenches > 0
-    assert math.isfinite(peak) and peak > 0.0 and math.isfinite(work)
+    assert math.isfinite(peak) and peak > 0.0 and math.isfinite(work), err[-3000:]

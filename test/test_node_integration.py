@@ -153,7 +153,7 @@ def test_fake_tool_drives_node_and_a_client_receives_the_surface(
 
 
 @pytest.mark.parametrize("params, words", [
-    ({"frame_rate": 0.0}, "frame_rate must be a number in (0, 1000]"),
+    ({"frame_rate": 0.0}, "frame_rate must be a number in [0.001, 1000]"),
     ({"frame_rate": "fast"}, "frame_rate must be a number"),
     ({"device": "gpu"}, "device must be 'auto'"),
     ({"quaternion_tolerance": -1.0}, "quaternion_tolerance"),

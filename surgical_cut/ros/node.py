@@ -91,6 +91,14 @@ def _number(name: str, low: float, high: float, low_included: bool = False):
     return check
 
 
+def _wrench_rate(value) -> str | None:
+    """0 (a wrench per pose) or a rate in [0.001, 10000] Hz."""
+    if value == 0 and not isinstance(value, bool):
+        return None
+    problem = _number("wrench_rate", 0.001, 10000.0, low_included=True)(value)
+    return problem and f"{problem}, or 0 (one per accepted pose)"
+
+
 def _integer(name: str, low: int, high: int):
     def check(value) -> str | None:
         if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
@@ -167,8 +175,8 @@ class SurgicalCutNode(Node):
         params = [
             ("scene", str(default_scene_path()), True, "Scene YAML file", _text("scene")),
             ("device", "auto", True, f"Warp device: {DEVICES_HELP}", _check_device),
-            ("frame_rate", 60.0, False, "Simulation frames per second [Hz], in (0, 1000]",
-             _number("frame_rate", 0.0, 1000.0)),
+            ("frame_rate", 60.0, False, "Simulation frames per second [Hz], in [0.001, 1000]",
+             _number("frame_rate", 0.001, 1000.0, low_included=True)),
             ("frame_id", "tissue", True, "Frame of the tissue, its surface and the tool poses",
              _text("frame_id")),
             ("pose_topic", "tool/measured_cp", True, "Tool pose input (PoseStamped)",
@@ -201,12 +209,12 @@ class SurgicalCutNode(Node):
              "Pose of pose_frame_id in frame_id: x y z [m], qx qy qz qw", _check_transform),
             ("stale_timeout", 0.25, True,
              "Seconds without a pose after which the stream is stale and the tool held",
-             _number("stale_timeout", 0.0, 60.0)),
+             _number("stale_timeout", 0.001, 60.0, low_included=True)),
             ("wrench_topic", "tool/servo_cf", True, "Contact wrench output (WrenchStamped)",
              _text("wrench_topic")),
             ("wrench_rate", 0.0, True,
              "Wrenches per second [Hz], in [0, 10000]; 0: one per accepted pose",
-             _number("wrench_rate", 0.0, 10000.0, low_included=True)),
+             _wrench_rate),
             ("haptic_mode", "local", True,
              "local: each pose's wrench from the frame's local contact model and the force "
              "of cutting; hold: the frame's force until the next frame",
@@ -215,7 +223,7 @@ class SurgicalCutNode(Node):
              "Answer poses with wrenches in a process of the node's own, within a "
              "millisecond whatever a frame does (false: in the node's thread, at the frames)",
              _boolean("haptic_process")),
-            ("frame_niceness", 5, True,
+            ("frame_niceness", 0, True,
              "Niceness added to the node's frame thread, [0, 19]: the haptic process, a "
              "device's driver and the viewers get the CPU before the frames",
              _integer("frame_niceness", 0, 19)),
@@ -267,7 +275,8 @@ class SurgicalCutNode(Node):
         self.pose_frame = None if transform.is_identity else transform
         self.pose_type = p["pose_type"]
         self._decode = POSE_DECODERS[self.pose_type]
-        self.poses = PoseValidator(float(p["quaternion_tolerance"]), self.pose_frame_id)
+        self.poses = PoseValidator(float(p["quaternion_tolerance"]), self.pose_frame_id,
+                                   self._reaches)
         self.lost = LossCounter()
         self.summary_file = p["summary_file"]
         self.stale_timeout = float(p["stale_timeout"])
@@ -404,16 +413,17 @@ class SurgicalCutNode(Node):
             self.lost.receive(info.get("publication_sequence_number"))
         else:  # interleaved numbers of several publishers: gaps are no losses
             self.lost.restart()
+        waiting = self.sim.queued_poses if self.frame_clock == "wall" else self._frames.poses
+        if waiting >= MAX_QUEUED_POSES:  # before the validator: counted once, as this
+            self.queue_full += 1
+            return
         sample = self.poses.from_cdr(data, self._decode)
         if sample is None:
             return
         if self.pose_frame is not None:
             position, quat = self.pose_frame.apply(sample.position, sample.quat_xyzw)
             sample = sample._replace(position=position, quat_xyzw=quat)
-        waiting = self.sim.queued_poses if self.frame_clock == "wall" else self._frames.poses
-        if waiting >= MAX_QUEUED_POSES:
-            self.queue_full += 1
-            return
+
         self._last_pose_ns = sample.stamp_ns
         self._last_pose_wall = self._stopwatch()
         if self.stale:
@@ -430,6 +440,13 @@ class SurgicalCutNode(Node):
                 received = info.get("received_timestamp")
                 self._take_answers([answer + ((time.time_ns() - received) * 1e-9
                                               if received else None,)], publish=True)
+
+    def _reaches(self, position: np.ndarray) -> bool:
+        """Whether a pose's position [m], in the poses' frame, is within the simulation's
+        reach (``Simulation.reaches``)."""
+        if self.pose_frame is not None:
+            position = self.pose_frame.apply(position, np.array([0.0, 0.0, 0.0, 1.0]))[0]
+        return self.sim.reaches(position)
 
     def _start_answers(self, p) -> HapticProcess | WrenchServer:
         """What answers poses with wrenches: the haptic process (``haptic_process``), or
@@ -680,6 +697,7 @@ class SurgicalCutNode(Node):
         counts = dict(self.poses.rejected)
         if self.queue_full:
             counts[REJECT_QUEUE_FULL] = self.queue_full
+
         return counts
 
     @property

@@ -1,0 +1,1 @@
+"""Robustness: what the node's inputs do with bytes and values they should not get."""
