@@ -56,7 +56,7 @@ from .tool_markers import force_marker, status_text, tool_markers
 #: Stages in order: the simulation's, then the output thread's (per surface published), then
 #: the whole frame (the simulation's stages and the frame's own work, not the output's).
 #: ``wrench``: from a pose's arrival (the middleware's reception stamp) to its wrench's
-#: publication, on the haptic loop's thread.
+#: publication, in the haptic process (or the node's thread, ``haptic_process: false``).
 FRAME_STAGES = STAGES + ("encode", "publish", "frame", "wrench")
 POSE_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
 FRAME_CLOCKS = ("wall", "stamps")
@@ -220,8 +220,8 @@ class SurgicalCutNode(Node):
              "of cutting; hold: the frame's force until the next frame",
              _choice("haptic_mode", RENDER_MODES)),
             ("haptic_process", True, True,
-             "Answer poses with wrenches in a process of the node's own, within a "
-             "millisecond whatever a frame does (false: in the node's thread, at the frames)",
+             "Answer poses with wrenches in a process of the node's own, at once whatever a "
+             "frame does (false: in the node's thread, as the frames take the poses)",
              _boolean("haptic_process")),
             ("frame_niceness", 0, True,
              "Niceness added to the node's frame thread, [0, 19]: the haptic process, a "
