@@ -12,8 +12,7 @@ __all__ = ["decode_wrench_force"]
 def decode_wrench_force(data: bytes) -> tuple[int, str, np.ndarray]:
     """geometry_msgs/WrenchStamped CDR bytes (either byte order) -> the stamp [ns], the
     frame and the force [N] (3,); ValueError when they are not the type's. (A typed take
-    builds the message's Python objects: some 70 us a wrench, a tick's worth in a frame's
-    burst of answers; this is a few.)"""
+    builds the message's Python objects, many times the cost of this.)"""
     try:
         kind = data[1]
         if data[0] != 0 or kind not in (0, 1):

@@ -197,9 +197,14 @@ class Simulation:
         """Whether a tool position [m] (3,), tissue frame, is within ``WORKSPACE_RADIUS_M``
         of the tissue's centre: farther, it is no surgical tool's, and the blade's sweep to
         it would take more stations than memory holds."""
-        offset = np.asarray(position_xyz, np.float64) - self.scene.bounds.mean(axis=0)
+        offset = np.asarray(position_xyz, np.float64) - self.workspace_center
         return bool(np.isfinite(offset).all() and np.abs(offset).max() <= WORKSPACE_RADIUS_M
                     and np.linalg.norm(offset) <= WORKSPACE_RADIUS_M)  # no overflow first
+
+    @property
+    def workspace_center(self) -> np.ndarray:
+        """The centre [m] (3,) of the tool's reach (``reaches``): the tissue's."""
+        return self.scene.bounds.mean(axis=0)
 
     # -- the frame ---------------------------------------------------------------------------
 
@@ -371,8 +376,9 @@ class Simulation:
             depth = length * float(self.cut_surface.cubes.inside(self._blade_rest).mean())
         cut_limit, slide_limit = cutting_limits(self.scene, depth)
         return LocalModel(self.tool_pose.stamp, self.tool_pose.position.copy(), force.copy(),
-                          torque.copy(), normal, stiffness, axis / length, depth, cut_limit,
-                          slide_limit)
+                          torque.copy(), normal, stiffness, axis / length,
+                          rotation @ np.asarray(tool.blade_start, np.float64), depth,
+                          cut_limit, slide_limit)
 
     # -- output ------------------------------------------------------------------------------
 

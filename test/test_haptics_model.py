@@ -489,9 +489,9 @@ def test_the_fade_starts_from_the_old_force_even_when_the_normal_turns(new_norma
     """At the update's stamp the rendered force is the old model's (the fade's start), also
     when the new frame's normal has turned (the stiff tissue's frames turn by 60 degrees and
     more: test/test_haptics_loop.py). Where the old force pulls along the new normal (the
-    62 degree turn) only that part is taken off, 3.6 N of the 31.6: the rest is kept."""
+    62 degree turn) only that part is taken off, 1.8 N of the 15.8: the rest is kept."""
     r = HapticRenderer("local", ramp_s=0.017)
-    old = _contact(force=31.6, normal=[-1.0, 0.0, 3.0], stiffness=100.0)
+    old = _contact(force=15.8, normal=[-1.0, 0.0, 3.0], stiffness=100.0)
     r.update(old)
     np.testing.assert_allclose(r.wrench(np.zeros(3), 0.0)[0], old.force)
     new = _contact(force=5.0, normal=new_normal, stiffness=100.0)
@@ -501,7 +501,7 @@ def test_the_fade_starts_from_the_old_force_even_when_the_normal_turns(new_norma
     want = old.force - min(0.0, inward) * new.normal
     np.testing.assert_allclose(r.wrench(np.zeros(3), 0.0)[0], want, atol=1e-9)
     if pull:
-        assert -inward == pytest.approx(3.6, abs=0.05)
+        assert -inward == pytest.approx(1.8, abs=0.03)
     # then on to the new model's force over the ramp, never pulling
     for t in (0.004, 0.0085, 0.0127):
         assert r.wrench(np.zeros(3), t)[0] @ new.normal >= -1e-12

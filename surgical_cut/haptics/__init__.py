@@ -8,7 +8,8 @@ from .closed_loop import LoopTrace, closed_loop
 from .cutting import CuttingProxy, cutting_limits
 from .device import HapticDevice, HandScript, press_cut_withdraw
 from .local_model import LocalModel
-from .renderer import HapticRenderer, RENDER_MODES
+from .renderer import DEFAULT_MAX_STIFFNESS, MAX_FORCE_N, RENDER_MODES, HapticRenderer
 
-__all__ = ["LocalModel", "HapticRenderer", "RENDER_MODES", "CuttingProxy", "cutting_limits",
-           "HapticDevice", "HandScript", "press_cut_withdraw", "LoopTrace", "closed_loop"]
+__all__ = ["LocalModel", "HapticRenderer", "RENDER_MODES", "DEFAULT_MAX_STIFFNESS",
+           "MAX_FORCE_N", "CuttingProxy", "cutting_limits", "HapticDevice", "HandScript",
+           "press_cut_withdraw", "LoopTrace", "closed_loop"]

@@ -38,7 +38,8 @@ class LocalModel:
     what the tissue exerted on the tool over the frame; ``normal`` (3,) unit, the direction
     of the contact's push (0: no contact; f0 . n > 0 in contact); ``stiffness`` k [N/m]
     along it (0: not probed, the force held); ``blade_axis`` (3,) unit, from the blade's
-    tip to its end; ``depth`` [m] of blade in the tissue (0: out of it); ``cut_limit`` [N],
+    tip to its end; ``blade_tip`` [m] (3,), the blade's tip less the tool origin;
+    ``depth`` [m] of blade in the tissue (0: out of it); ``cut_limit`` [N],
     the force that moves the blade across its axis through the tissue (fracture and
     friction), ``slide_limit`` [N] along it (friction)."""
 
@@ -49,6 +50,7 @@ class LocalModel:
     normal: np.ndarray = field(default_factory=_zeros)
     stiffness: float = 0.0
     blade_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    blade_tip: np.ndarray = field(default_factory=_zeros)
     depth: float = 0.0
     cut_limit: float = 0.0
     slide_limit: float = 0.0

@@ -9,8 +9,8 @@ cutting limits blend from the old to the new over the same time: a frame's updat
 jump, and nothing it adds outlives a frame. Mode ``hold``: the frame's force and torque as
 they are until the next frame (a zero-order hold, for comparison).
 
-Both methods may be called from different threads (a frame's thread updates, the haptic
-thread renders): a lock keeps each call whole.
+A lock keeps each call whole, so one renderer may be updated and rendered from different
+threads. The local mode's force is at most ``MAX_FORCE_N``.
 """
 
 from __future__ import annotations
@@ -22,12 +22,15 @@ import numpy as np
 from .cutting import CuttingProxy
 from .local_model import LocalModel
 
-__all__ = ["HapticRenderer", "RENDER_MODES", "DEFAULT_MAX_STIFFNESS"]
+__all__ = ["HapticRenderer", "RENDER_MODES", "DEFAULT_MAX_STIFFNESS", "MAX_FORCE_N"]
 
 RENDER_MODES = ("local", "hold")
 #: [N/m] the stiffest contact and cutting proxy rendered by default: about what desktop
 #: haptic devices render stably at 1 kHz (1 N/mm).
 DEFAULT_MAX_STIFFNESS = 1000.0
+#: [N] the strongest force rendered: above what desktop devices exert (a few N) and what
+#: soft tissue gives a scalpel, so only a pose far inside the tissue reaches it.
+MAX_FORCE_N = 20.0
 
 
 class HapticRenderer:
@@ -101,9 +104,15 @@ class HapticRenderer:
             self._contact = contact
             cut_limit, slide_limit = self._blended_limits(weight)
             drag = self._proxy.force(x, model.blade_axis, cut_limit, slide_limit)
-            middle = model.blade_axis * (0.5 * model.depth)  # where the drag acts
+            # the drag acts halfway along the blade's part in the tissue, from its tip
+            middle = model.blade_tip + model.blade_axis * (0.5 * model.depth)
+            force = contact + drag
+            size = float(np.linalg.norm(force))
+            if size > MAX_FORCE_N:  # a runaway pose never reaches the device as a blow
+                force, contact, drag = (v * (MAX_FORCE_N / size) for v in (force, contact,
+                                                                           drag))
             torque = np.cross(model.lever, contact) + np.cross(middle, drag)
-            self._latest = (contact + drag, torque)
+            self._latest = (force, torque)
             return self.latest
 
     def reset(self) -> None:

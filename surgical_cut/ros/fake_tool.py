@@ -6,8 +6,9 @@ Parameters (all ``--ros-args -p name:=value``): ``trajectory`` (incision, circle
 ``rate`` [Hz] (default 1000), ``speed`` [m/s] (0.02), ``depth`` [m] (0.010), ``seed`` (0),
 ``duration`` [s] (0: the trajectory's own length), ``scene`` (its tissue bounds place the
 path), ``frame_id`` ('tissue'), ``topic`` ('tool/measured_cp'), ``wait_for_subscriber`` [s]
-(10: the trajectory starts once ``subscribers`` (2: the node and its haptic process)
-subscribers are matched, and a recorder makes 3; 0 starts at once, like a real device), ``lead_in`` [s] (1.0: the start pose
+(10: the trajectory starts once ``subscribers`` (2: the node and its haptic process; 1 for
+a node with ``haptic_process:=false``) subscribers are matched, and a recorder makes one
+more; 0 starts at once, like a real device), ``lead_in`` [s] (1.0: the start pose
 is held that long first, while the subscriber's side of DDS discovery completes, so a
 scripted test loses no moving poses),
 ``ack_topic`` ('tool/servo_cf') and ``linger`` [s] (2.0): after the last pose it stays up
@@ -40,9 +41,8 @@ are ignored and counted.
 How the wrenches reach the device loop: the loop is this process's only thread. Before each
 tick's poses it takes every wrench waiting in the device's own subscription to ``ack_topic``
 straight from the middleware (``take_message`` on a raw subscription, as the node drains its
-poses: no executor, no wait; the CDR bytes give the stamp, frame and force directly, some
-5 us a wrench where building the message object costs some 70 us, and a frame's answers
-come as a burst), keeps the newest by stamp, and then sleeps until the next tick is due. So
+poses: no executor, no wait; the CDR bytes give the stamp, frame and force directly, far
+cheaper than building the message object), keeps the newest by stamp, and then sleeps until the next tick is due. So
 a wrench that arrives during one tick's sleep is felt from the next tick on: the latest
 force is at most one tick old when it is used. There is no spinning thread: it would
 compete with the 1 kHz loop for the interpreter lock, and a node is in one executor at a

@@ -1,17 +1,18 @@
 """The node's haptic process (``HapticProcess``): the wrench answers in a process of their
 own, beside the node's.
 
-A haptic device waits for each pose's wrench, and the answer must go out within a
-millisecond whatever a frame is doing. In the node's own process it cannot: a frame
-launches hundreds of short kernels, each releasing the interpreter lock and taking it back
-at once, and a thread waiting for the lock loses that race for tens of milliseconds (the
-convoy effect; a pose thread measured 38 to 53 ms p99 late beside the default scene's
-frames). So the answers run in a child process with their own interpreter: it subscribes to
-the pose topic itself (DDS delivers each pose to the node and to it), answers each pose
-with ``WrenchServer`` (the renderer and the latest frame's local model), publishes the
-wrench, and reports each answer to the node (its stamp, its bytes and how long after the
-pose's reception it went out), which counts them, times them and records them in its bag.
-The node sends it each frame's ``LocalModel`` and its resets over a pipe.
+A haptic device waits for each pose's wrench, and the answer must go out at once whatever
+a frame is doing. In the node's own process it cannot: a frame launches hundreds of short
+kernels, each releasing the interpreter lock and taking it back at once, and a thread
+waiting for the lock loses that race for tens of milliseconds (the convoy effect; see
+docs/haptics.md). So the answers run in a child process with their own interpreter: it
+subscribes to the pose topic itself (DDS delivers each pose to the node and to it), answers
+each pose with ``WrenchServer`` (the renderer and the latest frame's local model), publishes
+the wrench, and reports each answer to the node (its stamp, its bytes and how long after
+the pose's reception it went out). A thread of the node reads those reports as they come,
+so the child never waits on a full pipe, whatever the frames do; the frames then count
+them, time them and record them in the bag. The node sends each frame's ``LocalModel`` and
+its resets over the same pipe.
 
 The child exits when the node says so, or when the pipe breaks (the node is gone, even
 killed); it ignores Ctrl-C, which the node handles.
@@ -21,7 +22,9 @@ from __future__ import annotations
 
 import multiprocessing
 import signal
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 from .wrench_server import WrenchConfig, WrenchServer
@@ -42,9 +45,8 @@ WrenchAnswer = tuple[int, bytes, "float | None"]
 @dataclass(frozen=True)
 class HapticEndpoints:
     """Where the child sits in the ROS graph: its node's ``name`` and ``namespace``, the
-    resolved ``pose_topic`` and ``wrench_topic``, the pose message type's name
-    (``pose_type``), the ``domain_id`` and ``wrench_rate`` [Hz] (0: one wrench per pose,
-    else the newest pose's at that rate)."""
+    resolved ``pose_topic`` and ``wrench_topic``, the ``domain_id`` and ``wrench_rate``
+    [Hz] (0: one wrench per pose, else the newest pose's at that rate)."""
 
     name: str
     namespace: str
@@ -73,13 +75,19 @@ class HapticProcess:
         self._process.start()
         child.close()
         self._closed = False
-        if not self._conn.poll(READY_TIMEOUT_S):
-            self.close()
-            raise RuntimeError(f"the haptic process was not ready in {READY_TIMEOUT_S:g} s")
-        reply = self._conn.recv()
+        self._answers: deque[WrenchAnswer] = deque()
+        self._reader: threading.Thread | None = None
+        try:
+            reply = self._conn.recv() if self._conn.poll(READY_TIMEOUT_S) else \
+                ("error", f"not ready in {READY_TIMEOUT_S:g} s")
+        except (EOFError, OSError):
+            reply = ("error", f"it exited with status {self._process.exitcode}")
         if reply[0] != "ready":
             self.close()
             raise RuntimeError(f"the haptic process failed: {reply[1]}")
+        self._reader = threading.Thread(target=self._read, name="haptic answers",
+                                        daemon=True)
+        self._reader.start()
 
     @property
     def alive(self) -> bool:
@@ -95,17 +103,16 @@ class HapticProcess:
         self._send(("reset",))
 
     def take_answers(self) -> list[WrenchAnswer]:
-        """The answers the child reported since the last call, oldest first."""
-        answers: list[WrenchAnswer] = []
-        try:
-            while self._conn.poll():
-                answers.extend(self._conn.recv())
-        except (EOFError, OSError):  # the child is gone: what came is all there is
-            pass
+        """The answers the child reported since the last call, oldest first (after
+        ``close``, the last of them)."""
+        answers = []
+        while self._answers:
+            answers.append(self._answers.popleft())
         return answers
 
     def close(self) -> None:
-        """Stops the child (it finishes the answer it is on) and waits for it."""
+        """Stops the child (it finishes the answer it is on), waits for it and for its last
+        reports (``take_answers`` still gives them)."""
         if self._closed:
             return
         self._closed = True
@@ -114,7 +121,17 @@ class HapticProcess:
         if self._process.is_alive():
             self._process.terminate()
             self._process.join()
+        if self._reader is not None:
+            self._reader.join()  # the pipe's end: the child is gone
         self._conn.close()
+
+    def _read(self) -> None:
+        """The reader thread: the child's reports into ``_answers`` until the pipe ends."""
+        try:
+            while True:
+                self._answers.extend(self._conn.recv())
+        except (EOFError, OSError):
+            return
 
     def _send(self, message) -> None:
         try:
@@ -126,17 +143,18 @@ class HapticProcess:
 def serve(config: WrenchConfig, endpoints: HapticEndpoints, conn) -> None:
     """The child's body: a DDS node that answers poses until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node stops the child
-    import rclpy
-    from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
-    from rclpy.context import Context
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-    from rclpy.node import Node
-    from rclpy.signals import SignalHandlerOptions
-
-    from .qos import POSE_QOS, WRENCH_QOS
-
-    context = Context()
+    context = None
     try:
+        import rclpy
+        from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
+        from rclpy.context import Context
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.node import Node
+        from rclpy.signals import SignalHandlerOptions
+
+        from .qos import POSE_QOS, WRENCH_QOS
+
+        context = Context()
         rclpy.init(context=context, domain_id=endpoints.domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         node = Node(endpoints.name, namespace=endpoints.namespace, context=context,
@@ -148,7 +166,8 @@ def serve(config: WrenchConfig, endpoints: HapticEndpoints, conn) -> None:
         server = WrenchServer(config)
     except Exception as exc:  # noqa: BLE001 - whatever it is, the node reports it
         conn.send(("error", repr(exc)))
-        context.try_shutdown()
+        if context is not None:
+            context.try_shutdown()
         return
     conn.send(("ready",))
     try:
@@ -190,7 +209,7 @@ def _answer_poses(server: WrenchServer, sub, pub, conn, context, rate: float, _r
                     pub.publish(answer[1])
                     answers.append(_report(answer, info.get("received_timestamp")))
         if period_ns and time.monotonic_ns() >= next_ns:
-            next_ns += period_ns
+            next_ns = max(next_ns + period_ns, time.monotonic_ns())  # no burst after a stall
             if (answer := server.latest()) is not None:
                 pub.publish(answer[1])
                 answers.append((answer[0], answer[1], None))

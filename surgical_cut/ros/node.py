@@ -27,7 +27,6 @@ from geometry_msgs.msg import PoseStamped, TransformStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
-from rclpy.validate_topic_name import validate_topic_name
 from shape_msgs.msg import Mesh
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
@@ -36,9 +35,8 @@ from msg_adapters import (POSE_DECODERS, DiagnosticStatus, LossCounter, PoseVali
                           decode_wrench_force, encode_diagnostics)
 from surgical_cut import Simulation, default_scene_path, load_scene
 from surgical_cut.devices import DEVICES_HELP
-from surgical_cut.haptics import RENDER_MODES
-from surgical_cut.haptics.renderer import DEFAULT_MAX_STIFFNESS
-from surgical_cut.simulation import STAGES
+from surgical_cut.haptics import DEFAULT_MAX_STIFFNESS, RENDER_MODES
+from surgical_cut.simulation import STAGES, WORKSPACE_RADIUS_M
 from surgical_cut.stamp_frames import StampFrames
 from surgical_cut.timing import summarize
 from surgical_cut.transforms import RigidTransform
@@ -224,8 +222,8 @@ class SurgicalCutNode(Node):
              "frame does (false: in the node's thread, as the frames take the poses)",
              _boolean("haptic_process")),
             ("frame_niceness", 0, True,
-             "Niceness added to the node's frame thread, [0, 19]: the haptic process, a "
-             "device's driver and the viewers get the CPU before the frames",
+             "Niceness added to the node's main thread (its frames and pose intake), [0, 19]: "
+             "the haptic process, a device's driver and the viewers get the CPU first",
              _integer("frame_niceness", 0, 19)),
             ("haptic_max_stiffness", DEFAULT_MAX_STIFFNESS, True,
              "Stiffest contact and cutting spring rendered [N/m], in (0, 1e6]: what the "
@@ -291,8 +289,7 @@ class SurgicalCutNode(Node):
         self._pose_sub = self.create_subscription(POSE_TYPES[self.pose_type], p["pose_topic"],
                                                   self.take_pose, POSE_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
-        validate_topic_name(p["pose_topic"])  # a clear error before the name is resolved
-        self.pose_topic = self.resolve_topic_name(p["pose_topic"])
+        self.pose_topic = self._pose_sub.topic_name
         self.bag = self._open_bag(p) if p["record_bag"] else None
 
         self.frame_rate = float(p["frame_rate"])
@@ -327,7 +324,7 @@ class SurgicalCutNode(Node):
             f"ready in {self.startup_s:.1f} s (kernels {self.sim.kernels_s:.1f} s): scene "
             f"{self.scene.source} on {self.sim.device}, {len(self.sim.surface()[1])} "
             f"surface triangles, {self.frame_rate:g} frames/s; poses on "
-            f"{self.resolve_topic_name(p['pose_topic'])}")
+            f"{self.pose_topic}")
         self.foxglove = None
         if p["foxglove_port"]:
             try:
@@ -454,7 +451,9 @@ class SurgicalCutNode(Node):
         config = WrenchConfig(self.pose_type, self.pose_frame_id,
                               tuple(float(v) for v in p["pose_frame_transform"]),
                               float(p["quaternion_tolerance"]), p["haptic_mode"],
-                              1.0 / self.frame_rate, float(p["haptic_max_stiffness"]))
+                              1.0 / self.frame_rate, float(p["haptic_max_stiffness"]),
+                              tuple(float(v) for v in self.sim.workspace_center),
+                              WORKSPACE_RADIUS_M)
         if not p["haptic_process"]:
             return WrenchServer(config)
         endpoints = HapticEndpoints(f"{self.get_name()}_haptics", self.get_namespace(),
@@ -688,6 +687,8 @@ class SurgicalCutNode(Node):
                                  f"{message}")
         if self.stale:
             level, message = 1, f"tool stream stale: tool held; {message}"
+        if isinstance(self._answers, HapticProcess) and not self._answers.alive:
+            level, message = 2, f"the haptic process has stopped: no wrenches go out; {message}"
         return DiagnosticStatus(level, f"{self.get_name()}: simulation", message,
                                 sim.device, tuple(values))
 

@@ -23,7 +23,8 @@ class WrenchConfig:
     ``POSE_DECODERS``), ``pose_frame_id`` (the frame poses must be in and wrenches go out
     in), ``pose_frame_transform`` (x, y, z, qx, qy, qz, qw: that frame in the tissue's),
     ``quaternion_tolerance``, the renderer's ``haptic_mode``, ``ramp_s`` [s] and
-    ``max_stiffness`` [N/m]."""
+    ``max_stiffness`` [N/m], and the simulation's reach: ``workspace_center`` [m] (3,),
+    tissue frame, and ``workspace_radius`` [m] (``Simulation.reaches``)."""
 
     pose_type: str
     pose_frame_id: str
@@ -32,6 +33,8 @@ class WrenchConfig:
     haptic_mode: str
     ramp_s: float
     max_stiffness: float
+    workspace_center: tuple[float, float, float]
+    workspace_radius: float
 
 
 class WrenchServer:
@@ -44,12 +47,21 @@ class WrenchServer:
     def __init__(self, config: WrenchConfig):
         self.config = config
         self._decode = POSE_DECODERS[config.pose_type]
-        self._poses = PoseValidator(config.quaternion_tolerance, config.pose_frame_id)
         transform = RigidTransform(config.pose_frame_transform[:3],
                                    config.pose_frame_transform[3:])
         self._frame = None if transform.is_identity else transform
+        self._poses = PoseValidator(config.quaternion_tolerance, config.pose_frame_id,
+                                    self._reaches)
         self.renderer = HapticRenderer(config.haptic_mode, config.ramp_s, config.max_stiffness)
         self._last: tuple[int, np.ndarray] | None = None  # the newest pose: stamp, position
+
+    def _reaches(self, position: np.ndarray) -> bool:
+        """Whether a position [m] in the poses' frame is within the simulation's reach."""
+        if self._frame is not None:
+            position = self._frame.apply(position, np.array([0.0, 0.0, 0.0, 1.0]))[0]
+        offset = np.asarray(position) - np.asarray(self.config.workspace_center)
+        radius = self.config.workspace_radius
+        return bool(np.abs(offset).max() <= radius and np.linalg.norm(offset) <= radius)
 
     def update(self, model: LocalModel) -> None:
         """A new frame's local model."""

@@ -240,9 +240,9 @@ class ImplicitSolver(SolverBase):
         tangent stiffness of the body with everything off the contact free to follow, plus
         the inertia M (1 + c dt) / dt^2 of one step). ``PROBE_ITERATIONS`` of CG:
         block-Jacobi CG resolves the stiff, local modes first, and those are what the tool
-        feels (k is then above the converged value: by 30 % on the default scene, 38 % on a
-        block of 10 mm phyxels; a stiffer contact is the safe side for a haptic loop, and
-        the renderer caps it). It overwrites
+        feels (k is then above the converged value, by a third on the default scene:
+        docs/haptics.md; a stiffer contact is the safe side for a haptic loop, and the
+        renderer caps it). It overwrites
         CG's work vectors, so it is called after the step, never in a graph, and its
         iterations count nowhere; two read-backs.
         """
