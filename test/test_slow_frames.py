@@ -26,7 +26,7 @@ def test_frames_of_five_periods_take_every_pose_of_a_1khz_stream(
     node.sim.step = slow_step
     tool = processes("surgical_cut.ros.fake_tool", {
         "scene": still_scene, "trajectory": "incision", "speed": 0.05, "rate": 1000.0,
-        "lead_in": 0.5}, env=ros_env)
+        "lead_in": 0.5, "subscribers": 1}, env=ros_env)  # the node, answering itself
     traj = make_trajectory("incision", load_scene(still_scene).bounds, speed=0.05)
     published = 500 + int(traj.duration * 1000) + 1
     assert spin_until(node, lambda: tool.poll() is not None, 120.0), "the fake tool hangs"
