@@ -16,7 +16,7 @@ import struct
 
 import numpy as np
 
-__all__ = ["CdrWriter"]
+__all__ = ["CdrWriter", "read_header"]
 
 _HEADER = b"\x00\x01\x00\x00"  # CDR_LE, options 0
 
@@ -84,3 +84,18 @@ class CdrWriter:
     def bytes(self) -> bytes:
         """The serialized message (no trailing padding, as rclpy writes it)."""
         return b"".join(self._chunks)
+
+
+def read_header(data: bytes) -> tuple[str, int, int, int, str]:
+    """The start of a message that begins with a std_msgs/Header, CDR bytes of either byte
+    order: the struct byte order (``<`` or ``>``), the stamp's sec and nanosec, the end of
+    the frame_id string (offset, encapsulation included) and the frame_id. Raises
+    ValueError for an unknown encapsulation, and IndexError, struct.error or
+    UnicodeDecodeError for bytes too short or broken (the caller's to report)."""
+    kind = data[1]
+    if data[0] != 0 or kind not in (0, 1):
+        raise ValueError(f"unknown CDR encapsulation {bytes(data[:2])!r}")
+    order = "<" if kind == 1 else ">"
+    sec, nanosec, length = struct.unpack_from(order + "iII", data, 4)
+    end = 16 + length
+    return order, sec, nanosec, end, bytes(data[16:end - 1]).decode("utf-8")

@@ -14,6 +14,8 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
+from .cdr import read_header
+
 __all__ = ["ToolPoseSample", "PoseMessage", "PoseValidator", "LossCounter", "decode_pose_stamped",
            "decode_transform_stamped", "POSE_DECODERS", "REJECT_NON_FINITE",
            "REJECT_QUATERNION", "REJECT_MALFORMED", "REJECT_FRAME", "REJECT_BACKWARDS",
@@ -51,13 +53,8 @@ def _decoder(skip_child_frame: bool) -> Callable[[bytes], PoseMessage]:
     def decode(data: bytes) -> PoseMessage:
         """CDR bytes (either byte order) -> fields; ValueError when they are not the type's."""
         try:
-            kind = data[1]
-            if data[0] != 0 or kind not in (0, 1):
-                raise ValueError(f"unknown CDR encapsulation {bytes(data[:2])!r}")
-            order = "<" if kind == 1 else ">"
-            sec, nanosec, length = struct.unpack_from(order + "iII", data, 4)
-            end = 16 + length
-            frame_id = bytes(data[16:end - 1]).decode("utf-8")
+            order, sec, nanosec, end, frame_id = read_header(data)
+            length = end - 16
             if skip_child_frame:  # TransformStamped.child_frame_id, the tool's frame
                 start = 4 + (end - 4 + 3) // 4 * 4
                 (length,) = struct.unpack_from(order + "I", data, start)
