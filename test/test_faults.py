@@ -24,6 +24,7 @@ from std_srvs.srv import Trigger
 from msg_adapters import decode_pose_stamped
 from surgical_cut.ros.bag import TYPESTORE, BagWriter, read_messages
 from surgical_cut.ros.bag_repair import RepairError, is_complete, repair
+from surgical_cut.ros.recorder import WriteLoop
 from surgical_cut.ros.qos import POSE_QOS
 from test_sessions import STARTUP_S, Checker
 
@@ -114,6 +115,21 @@ def test_a_write_after_the_flush_period_flushes(tmp_path):
         bag.write("/poses", 0, _pose(0))
     with pytest.raises(ValueError, match="flush_period"):
         BagWriter(tmp_path / "other", flush_period=0.0)
+
+
+def test_a_writer_that_fails_otherwise_than_on_the_disk_says_so_and_stops(tmp_path):
+    bag = BagWriter(tmp_path / "bag")
+    bag.add_topic("/poses", "geometry_msgs/msg/PoseStamped", [POSE_QOS])
+    errors = []
+    loop = WriteLoop(bag, errors.append)
+    loop.put("/poses", MS, _pose(1))
+    loop.put("/never_added", 2 * MS, _pose(2))  # the bag refuses it: a KeyError, no OSError
+    loop.put("/poses", 3 * MS, _pose(3))
+    loop.stop()  # returns: the thread had ended on the error
+    assert isinstance(loop.error, KeyError)
+    assert len(errors) == 1 and "recording stopped" in errors[0] and "bag_repair" in errors[0]
+    bag.close()
+    assert _stamps(tmp_path / "bag") == [1]  # what came before the failure, nothing after
 
 
 def test_the_repair_refuses_what_it_cannot_repair_with_the_reason(tmp_path):
@@ -287,12 +303,15 @@ def test_a_full_disk_stops_the_recorder_with_a_clear_error(
     assert error in err
     assert other.read_text() == "untouched\n"
     counts_file = bag / "record_counts.yaml"
-    if counts_file.exists():  # the last one written whole, or none
-        assert yaml.safe_load(counts_file.read_text())["complete"] is False
+    counts = yaml.safe_load(counts_file.read_text()) if counts_file.exists() else None
+    if counts is not None:  # the last one written whole, or none
+        assert counts["complete"] is False
     moved = tmp_path / "moved" / "bag"  # to a disk with room, to repair
     shutil.copytree(bag, moved)
     recovered = repair(moved)
     assert 0 < recovered["/mesh"] < sent
+    if counts is not None and "/mesh" in counts["topics"]:  # it counts no more than is there
+        assert counts["topics"]["/mesh"]["written"] <= recovered["/mesh"]
     assert read_both(moved) == recovered
 
 

@@ -117,7 +117,7 @@ def test_reports_wait_in_the_child_while_the_pipe_is_full_and_arrive_in_order():
 
     from surgical_cut.ros.haptic_process import send_what_fits
 
-    node_end, child_end = multiprocessing.Pipe()
+    node_end, child_end = multiprocessing.Pipe(duplex=False)  # as the child's reports go
     reports = [(stamp, bytes(120), 0.001) for stamp in range(5000)]  # ~700 kB: many pipes full
     pending = deque(reports)
     send_what_fits(child_end, pending)  # returns with the pipe full: the node is not reading

@@ -205,3 +205,20 @@ def test_two_publishers_on_the_pose_topic_warn_and_their_numbers_count_no_loss(
         assert status.level == 1 and "2 publishers on the pose topic" in status.message
     finally:
         other.destroy_node()
+
+
+def test_an_executor_that_spins_on_after_the_node_is_destroyed_goes_on(make_node, base,
+                                                                      rclpy_context):
+    import rclpy
+
+    node = make_node(**base)
+    other = rclpy.create_node("still_spinning", context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    executor.add_node(other)
+    try:
+        node.destroy_node()  # its pose subscription goes, the executor keeps the node
+        executor.spin_once(timeout_sec=0.01)
+    finally:
+        executor.shutdown()
+        other.destroy_node()

@@ -3,10 +3,10 @@ back with the MCAP project's reader and with rosbags, replays that reproduce the
 bit for bit, a recorder stopped by a signal, a 1 kHz stream over 30 s and a burst."""
 
 import signal
-import time
 
 import numpy as np
 import pytest
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from mcap.reader import make_reader
@@ -120,6 +120,19 @@ def _replay(processes, ros_env, checker, scene, source, out, **params):
     return _last(out, "/tissue/mesh")
 
 
+def _recorded(bag, published: int) -> bool:
+    """Whether the recorder's counts (rewritten at each flush) say it has taken every pose,
+    most wrenches (best effort: see below) and surfaces and meshes."""
+    path = bag / "record_counts.yaml"
+    if not path.exists():
+        return False
+    topics = yaml.safe_load(path.read_text())["topics"]
+    received = {t: c["received"] for t, c in topics.items()}
+    return received.get("/tool/measured_cp") == published and \
+        received.get("/tool/servo_cf", 0) >= 0.8 * published and \
+        received.get("/tissue/mesh", 0) >= 2 and received.get("/tissue/surface", 0) >= 2
+
+
 def test_recorded_session_matches_the_simulation_and_replays_bit_for_bit(
         rclpy_context, ros_env, processes, spin_until, coarse_scene, tmp_path):
     checker = Checker(rclpy_context, spin_until)
@@ -146,7 +159,8 @@ def test_recorded_session_matches_the_simulation_and_replays_bit_for_bit(
         hashes = {t: str((g.get_publishers_info_by_topic(t) or
                           g.get_subscriptions_info_by_topic(t))[0].topic_type_hash)
                   for t in TOPICS}
-        time.sleep(0.5)  # the recorder takes the last messages
+        checker.wait(lambda: _recorded(tmp_path / "rec", published), 60.0,
+                     "the recorder's counts", [recorder])
         _stop(recorder)
         _stop(node)
     finally:

@@ -12,11 +12,12 @@ the wrench, and reports each answer to the node (its stamp, its bytes and how lo
 the pose's reception it went out). A thread of the node reads those reports as they come,
 so the child never waits on a full pipe, whatever the frames do; the frames then count
 them, time them and record them in the bag. The node sends each frame's ``LocalModel`` and
-its resets over the same pipe.
+its resets down a pipe of their own.
 
-The child never waits for the node: a report goes down the pipe only when the pipe takes it
-at once (a frame can keep the node's reader from its turn for a long time on a loaded
-machine), and waits in the child until then.
+The child never waits for the node: a report goes down its pipe only in writes the pipe takes
+at once (an OS pipe that polls writable has room for ``PIPE_BUF`` bytes, and a write of at most
+that many is never split; a frame can keep the node's reader from its turn for a long time on
+a loaded machine), and waits in the child until then.
 
 The child exits when the node says so, or when the pipe breaks (the node is gone, even
 killed); it ignores Ctrl-C, which the node handles.
@@ -44,8 +45,8 @@ READY_TIMEOUT_S = 60.0
 _WAIT_NS = 20_000_000
 #: [ns] ... while reports wait for room in the pipe.
 _RETRY_NS = 1_000_000
-#: [bytes] the largest write a pipe with room takes at once (Linux: PIPE_BUF, one page),
-#: less the length header ``Connection.send_bytes`` puts before it.
+#: [bytes] the largest write a pipe that polls writable takes at once, whole (POSIX:
+#: PIPE_BUF; Linux: one page), less the length header ``Connection.send_bytes`` puts before it.
 _ATOMIC_WRITE = select.PIPE_BUF - 4
 #: Reports tried in one write (about 25 fit in ``_ATOMIC_WRITE``).
 _REPORTS_PER_WRITE = 32
@@ -89,16 +90,20 @@ class HapticProcess:
 
     def __init__(self, config: WrenchConfig, endpoints: HapticEndpoints):
         context = multiprocessing.get_context("spawn")
-        self._conn, child = context.Pipe()
-        self._process = context.Process(target=serve, args=(config, endpoints, child),
+        # two one-way OS pipes (a duplex Pipe is a socket, which has no PIPE_BUF guarantee)
+        self._reports, child_out = context.Pipe(duplex=False)
+        child_in, self._orders = context.Pipe(duplex=False)
+        self._process = context.Process(target=serve,
+                                        args=(config, endpoints, child_in, child_out),
                                         name="surgical_cut haptics", daemon=True)
         self._process.start()
-        child.close()
+        child_in.close()
+        child_out.close()
         self._closed = False
         self._answers: deque[WrenchAnswer] = deque()
         self._reader: threading.Thread | None = None
         try:
-            reply = self._conn.recv() if self._conn.poll(READY_TIMEOUT_S) else \
+            reply = self._reports.recv() if self._reports.poll(READY_TIMEOUT_S) else \
                 ("error", f"not ready in {READY_TIMEOUT_S:g} s")
         except (EOFError, OSError):
             reply = ("error", f"it exited with status {self._process.exitcode}")
@@ -149,25 +154,27 @@ class HapticProcess:
             self._process.join()
         if self._reader is not None:
             self._reader.join()  # the pipe's end: the child is gone
-        self._conn.close()
+        self._reports.close()
+        self._orders.close()
 
     def _read(self) -> None:
         """The reader thread: the child's reports into ``_answers`` until the pipe ends."""
         try:
             while True:
-                self._answers.extend(self._conn.recv())
+                self._answers.extend(self._reports.recv())
         except (EOFError, OSError):
             return
 
     def _send(self, message) -> None:
         try:
-            self._conn.send(message)
+            self._orders.send(message)
         except (BrokenPipeError, OSError):  # the child died: the node reports it (alive)
             pass
 
 
-def serve(config: WrenchConfig, endpoints: HapticEndpoints, conn) -> None:
-    """The child's body: a DDS node that answers poses until told to stop."""
+def serve(config: WrenchConfig, endpoints: HapticEndpoints, orders, reports) -> None:
+    """The child's body: a DDS node that answers poses until told to stop; ``orders`` is the
+    pipe it reads the node's messages from, ``reports`` the one it writes its answers to."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node stops the child
     warning = _take_priority(endpoints.priority)  # first: DDS's threads inherit it
     context = None
@@ -192,13 +199,14 @@ def serve(config: WrenchConfig, endpoints: HapticEndpoints, conn) -> None:
         pub = node.create_publisher(WrenchStamped, endpoints.wrench_topic, WRENCH_QOS)
         server = WrenchServer(config)
     except Exception as exc:  # noqa: BLE001 - whatever it is, the node reports it
-        conn.send(("error", repr(exc)))
+        reports.send(("error", repr(exc)))
         if context is not None:
             context.try_shutdown()
         return
-    conn.send(("ready", warning))
+    reports.send(("ready", warning))
     try:
-        _answer_poses(server, sub, pub, conn, context, endpoints.wrench_rate, _rclpy)
+        _answer_poses(server, sub, pub, orders, reports, context, endpoints.wrench_rate,
+                      _rclpy)
     finally:
         node.destroy_node()
         context.try_shutdown()
@@ -218,7 +226,8 @@ def _take_priority(priority: int) -> str | None:
     return None
 
 
-def _answer_poses(server: WrenchServer, sub, pub, conn, context, rate: float, _rclpy) -> None:
+def _answer_poses(server: WrenchServer, sub, pub, orders, reports, context, rate: float,
+                  _rclpy) -> None:
     """The child's loop: the node's messages, then every pose that came, each answered at
     once (or, with a ``rate``, the newest pose's wrench at that rate)."""
     wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
@@ -227,11 +236,11 @@ def _answer_poses(server: WrenchServer, sub, pub, conn, context, rate: float, _r
     pending: deque[WrenchAnswer] = deque()  # reports the pipe has not taken yet
     while context.ok():
         try:
-            while conn.poll():
-                message = conn.recv()
+            while orders.poll():
+                message = orders.recv()
                 if message[0] == "stop":
                     if pending:  # the node reads until the pipe's end
-                        conn.send(list(pending))
+                        reports.send(list(pending))
                     return
                 if message[0] == "model":
                     server.update(message[1])
@@ -257,16 +266,19 @@ def _answer_poses(server: WrenchServer, sub, pub, conn, context, rate: float, _r
                 pub.publish(answer[1])
                 pending.append((answer[0], answer[1], None))
         try:
-            send_what_fits(conn, pending)
+            send_what_fits(reports, pending)
         except (BrokenPipeError, OSError):
             return
 
 
 def send_what_fits(conn, pending: deque) -> None:
-    """Sends the oldest reports in writes the pipe takes without blocking (each at most
-    ``_ATOMIC_WRITE`` bytes, while the pipe has room), and leaves the rest in ``pending``."""
+    """Sends the oldest reports down ``conn`` (the write end of a one-way OS pipe) in writes
+    it takes without blocking (each at most ``_ATOMIC_WRITE`` bytes, while it polls
+    writable), and leaves the rest in ``pending``."""
+    room = select.poll()  # poll, not select: any descriptor number
+    room.register(conn.fileno(), select.POLLOUT)
     while pending:
-        if not select.select([], [conn], [], 0)[1]:
+        if not room.poll(0):
             return
         count = min(len(pending), _REPORTS_PER_WRITE)
         while True:

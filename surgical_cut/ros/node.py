@@ -309,8 +309,9 @@ class SurgicalCutNode(Node):
                                                   self.take_pose, POSE_QOS, raw=True,
                                                   callback_group=NeverExecuted())
         self._pose_taker = SerializedTaker(self._pose_sub)
-        self.add_waitable(TakeWaitable(self._pose_taker, self.take_pose,
-                                       self.default_callback_group, self._count_burst))
+        self._pose_waitable = TakeWaitable(self._pose_taker, self.take_pose,
+                                           self.default_callback_group, self._count_burst)
+        self.add_waitable(self._pose_waitable)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.pose_topic = self._pose_sub.topic_name
         self.bag = self._open_bag(p) if p["record_bag"] else None
@@ -878,6 +879,10 @@ class SurgicalCutNode(Node):
         self.output.close()
         if self.foxglove is not None:
             self.foxglove.close()
+        # out of the executors' sight before its subscription goes (an executor that still
+        # spins other nodes would otherwise wait on a destroyed handle)
+        if self._pose_waitable in self.waitables:
+            self.remove_waitable(self._pose_waitable)
         super().destroy_node()
         self._pose_taker.close()  # its subscription is gone: nothing takes any more
 

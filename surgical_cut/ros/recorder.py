@@ -196,12 +196,17 @@ _STOP = object()
 
 class WriteLoop:
     """The writer thread: writes what the take thread handed on into the bag, and flushes
-    it when the queue has been empty for the bag's flush period."""
+    it when the queue has been empty for the bag's flush period. An exception other than
+    the bag's own failed write (which the bag keeps as its :attr:`BagWriter.error`) ends the
+    thread: it is kept (:attr:`error`) and reported through ``on_error``, and the recording
+    stops."""
 
-    def __init__(self, bag: BagWriter):
+    def __init__(self, bag: BagWriter, on_error: Callable[[str], None]):
         self._bag = bag
+        self._on_error = on_error
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self.backlog_max = 0  # most messages waiting for the writer at once
+        self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="record_write", daemon=True)
         self._thread.start()
 
@@ -214,17 +219,28 @@ class WriteLoop:
         self._queue.put(_STOP)
         self._thread.join()
 
+    @property
+    def error(self) -> BaseException | None:
+        """What ended the thread early, or None."""
+        return self._error
+
     def _run(self) -> None:
-        while True:
-            self.backlog_max = max(self.backlog_max, self._queue.qsize())
-            try:
-                item = self._queue.get(timeout=self._bag.flush_period)
-            except queue.Empty:
-                self._bag.flush()
-                continue
-            if item is _STOP:
-                return
-            self._bag.write(*item)
+        try:
+            while True:
+                self.backlog_max = max(self.backlog_max, self._queue.qsize())
+                try:
+                    item = self._queue.get(timeout=self._bag.flush_period)
+                except queue.Empty:
+                    self._bag.flush()
+                    continue
+                if item is _STOP:
+                    return
+                self._bag.write(*item)
+        except Exception as exc:  # noqa: BLE001 - kept, reported, and the recording stops
+            self._error = exc
+            self._on_error(f"the recorder's writer failed: {exc!r}; recording stopped "
+                           f"(surgical_cut_bag_repair {self._bag.path} recovers what was "
+                           "flushed)")
 
 
 class RecorderNode(Node):
@@ -268,7 +284,7 @@ class RecorderNode(Node):
         self._recordings: dict[str, TopicRecording | None] = {}
         self._unmatched: set[tuple[str, bytes]] = set()  # (topic, GID) warned about
         self._never_executed = NeverExecuted()
-        self._writer = WriteLoop(self.bag)
+        self._writer = WriteLoop(self.bag, self._on_bag_error)
         self._taker = TakeLoop(self.context, self._writer.put)
         self.create_timer(DISCOVERY_PERIOD_S, self._discover)
         self._discover()
@@ -329,14 +345,17 @@ class RecorderNode(Node):
 
     @property
     def failed(self) -> bool:
-        """Whether the recording stopped on a failed write (or its take thread failed)."""
-        return self.bag.error is not None or self._taker.error is not None
+        """Whether the recording stopped on a failed write (or its take or writer thread
+        failed)."""
+        return self.bag.error is not None or self._taker.error is not None or \
+            self._writer.error is not None
 
     def counts(self, complete: bool) -> dict:
         """What ``record_counts.yaml`` holds: per topic, its type, the messages received,
         written, lost (sequence gaps), sent before the first one received and out of order,
-        each publisher's counts, and the bag's state."""
-        written = self.bag.counts if complete else self.bag.flushed_counts
+        each publisher's counts, and the bag's state. ``written`` counts what is in the
+        file's complete chunks (after a failed write, what the repair recovers)."""
+        written = self.bag.flushed_counts
         topics = {}
         for topic, recording in list(self._recordings.items()):  # the main thread adds
             if recording is None:
@@ -355,8 +374,10 @@ class RecorderNode(Node):
                                 "out_of_order": p.out_of_order,
                                 "rate_hz": round(p.rate_hz, 3)} for p in publishers],
             }
-        return {"complete": complete and self.bag.error is None,
-                "error": self.bag.error, "dropped_after_error": self.bag.dropped,
+        error = self.bag.error or (None if self._writer.error is None else
+                                   repr(self._writer.error))
+        return {"complete": complete and error is None,
+                "error": error, "dropped_after_error": self.bag.dropped,
                 "writer_backlog_max": self._writer.backlog_max, "topics": topics}
 
     def _write_counts(self, complete: bool) -> None:
@@ -378,7 +399,10 @@ class RecorderNode(Node):
         except RuntimeError as exc:
             self.get_logger().error(str(exc))
         self._writer.stop()
-        self.bag.close()
+        try:
+            self.bag.close()
+        except Exception as exc:  # noqa: BLE001 - after the writer's own failure
+            self.get_logger().error(f"cannot finish {self.bag.path}: {exc!r}")
         for recording in self._recordings.values():
             if recording is not None:
                 recording.taker.close()
@@ -395,8 +419,8 @@ class RecorderNode(Node):
                 f"{each})")
         if not counts["topics"]:
             self.get_logger().info("nothing recorded")
-        self.get_logger().info(f"wrote {self.bag.path}" if self.bag.error is None else
-                               f"{self.bag.path} is not finished: {self.bag.error}")
+        self.get_logger().info(f"wrote {self.bag.path}" if counts["error"] is None else
+                               f"{self.bag.path} is not finished: {counts['error']}")
 
 
 def _record(node: RecorderNode, stopped: Callable[[], bool]) -> None:

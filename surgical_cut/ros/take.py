@@ -22,6 +22,7 @@ import ctypes.util
 import os
 import sys
 import threading
+import weakref
 from pathlib import Path
 from typing import Callable
 
@@ -161,12 +162,12 @@ class SerializedTaker:
         RuntimeError: librcl cannot be loaded, or the buffer cannot be made.
 
     :meth:`take` may be called from any thread (one at a time: a lock guards the buffer);
-    :meth:`close` frees the buffer.
+    :meth:`close` frees the buffer, as the taker's collection does when it was not closed.
     """
 
     def __init__(self, subscription: Subscription):
         self.subscription = subscription
-        take, allocator, init, self._fini, _, _ = _librcl()
+        take, allocator, init, fini, _, _ = _librcl()
         self._take = take
         self._info = _MessageInfo()
         self._buffer = _Uint8Array()
@@ -175,7 +176,8 @@ class SerializedTaker:
         if init(ctypes.byref(self._buffer), INITIAL_CAPACITY,
                 ctypes.byref(self._allocator)) != RCL_RET_OK:
             raise RuntimeError(f"cannot make a serialized message buffer: {_last_error()}")
-        self._open = True
+        # frees the buffer once, at close() or when the taker is collected
+        self._free = weakref.finalize(self, fini, ctypes.byref(self._buffer))
 
     def take(self) -> tuple[bytes, dict] | None:
         """The oldest message waiting: ``(cdr_bytes, info)`` (see the module's docstring),
@@ -186,7 +188,7 @@ class SerializedTaker:
                 taker is closed.
         """
         with self._lock:
-            if not self._open:
+            if not self._free.alive:
                 raise RuntimeError("take from a closed SerializedTaker")
             handle = self.subscription.handle
             with handle:
@@ -213,9 +215,7 @@ class SerializedTaker:
     def close(self) -> None:
         """Frees the buffer; later takes raise."""
         with self._lock:
-            if self._open:
-                self._open = False
-                self._fini(ctypes.byref(self._buffer))
+            self._free()
 
     def __enter__(self) -> SerializedTaker:
         return self
