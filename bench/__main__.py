@@ -28,6 +28,8 @@ BENCHES = {
     "meshless_accuracy": "bench.accuracy.meshless_accuracy",
     "splitting_cubes_accuracy": "bench.accuracy.splitting_cubes_accuracy",
     "occlusion_compare": "bench.accuracy.occlusion_compare",
+    "mls_error_sources": "bench.accuracy.mls_error_sources",
+    "cut_body_fem": "bench.accuracy.cut_body_fem",
     "haptic_feedback": "bench.haptics.feedback",
     "newton_peer": "bench.peers.newton_peer",
     "fuzz_poses": "bench.robustness.fuzz_poses",

@@ -1,6 +1,8 @@
 """Meshless kernels against their numpy oracles (reference/meshless.py), and the MLS patch
 test: linear and quadratic fields, rigid rotations."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import warp as wp
@@ -10,6 +12,7 @@ from surgical_cut.cut_surface import NODE_POINTS, NodeCoupling
 from surgical_cut.meshless import Control, Model, Solver, sample_phyxels
 from surgical_cut.meshless.mls import (SUPPORT_MAX_SPACINGS, SUPPORT_POINTS, SUPPORT_SCALE,
                                        find_neighbourhoods)
+from surgical_cut.meshless.sampling import PhyxelSamples, clamp_anchors
 from surgical_cut.reference import meshless as ref
 
 SPACING = 0.004
@@ -42,6 +45,12 @@ def host_rows(values, model):
         off = model.offsets.numpy()
         return [values[off[i]:off[i + 1]] for i in range(model.count)]
     return model.rows(values)
+
+
+def model_weights(model):
+    """The rows' d, hd, ho and c of ``model`` on the host (float64), the oracles' order."""
+    return tuple(host_rows(getattr(model, name).numpy().astype(np.float64), model)
+                 for name in ("d", "hd", "ho", "c"))
 
 
 def test_support_radii_and_neighbours_match_brute_force(cloud):
@@ -78,15 +87,16 @@ def test_gradient_weights_match_the_least_squares_oracle(cloud):
     model.pair_weights.assign(weights.astype(np.float32))
     model.update_mls()
     try:
-        d_ref, basis = ref.mls_vectors(rest, model.radii.numpy().astype(np.float64), rows,
-                                       host_rows(weights, model))
+        fit = ref.mls_vectors(rest, model.radii.numpy().astype(np.float64), rows,
+                              model.volume.numpy().astype(np.float64), host_rows(weights, model))
         c_ref = ref.stabilisation_weights(rest, model.radii.numpy().astype(np.float64), rows,
-                                          host_rows(weights, model))
-        for got, want in zip(host_rows(model.d.numpy(), model), d_ref):
-            np.testing.assert_allclose(got, want, rtol=2e-3, atol=2e-3 * np.abs(want).max())
+                                          fit.basis, host_rows(weights, model))
+        for name, want_rows in (("d", fit.d), ("hd", fit.hd), ("ho", fit.ho)):
+            for got, want in zip(host_rows(getattr(model, name).numpy(), model), want_rows):
+                np.testing.assert_allclose(got, want, rtol=2e-3, atol=2e-3 * np.abs(want).max())
         for got, want in zip(host_rows(model.c.numpy(), model), c_ref):
             np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5 * want.max())
-        assert model.linear_fallback == int((basis == 1).sum())
+        assert model.linear_fallback == int((fit.basis == 1).sum())
     finally:
         model.pair_weights.fill_(1.0)
         model.update_mls()
@@ -106,6 +116,159 @@ def test_quadratic_fields_have_exact_gradients(cloud):
     want = g[None] + np.einsum("aij,nj->nai", h + h.transpose(0, 2, 1), rest)
     # float32 positions: u is resolved to ~1e-9 m over neighbour offsets of ~4e-3 m
     np.testing.assert_allclose(grad, want, atol=5e-5)
+
+
+def test_quadratic_fields_have_exact_scaled_second_derivatives(cloud):
+    # u = G x + x^T H x per component: d2u/dx_b dx_c = H + H^T, times the cell's radius of
+    # gyration vol^(1/3) / sqrt(12) in G_d = sum_j (u_j - u_i) hd_ij^T and G_o
+    model, rest, rows = cloud
+    rng = np.random.default_rng(1)
+    h = rng.normal(size=(3, 3, 3)) * 0.5
+    u = rest @ (rng.normal(size=(3, 3)) * 0.01).T + np.einsum("aij,ni,nj->na", h, rest, rest)
+    second = h + h.transpose(0, 2, 1)
+    gyration = np.cbrt(model.volume.numpy()[0]) / np.sqrt(12.0)
+    want_d = gyration * np.stack([second[:, 0, 0], second[:, 1, 1], second[:, 2, 2]], axis=1)
+    want_o = gyration * np.stack([second[:, 0, 1], second[:, 1, 2], second[:, 2, 0]], axis=1)
+    _, hd, ho, _ = model_weights(model)
+    for i, row in enumerate(rows):
+        du = u[row] - u[i]
+        np.testing.assert_allclose(du.T @ hd[i], want_d, atol=1e-4 * np.abs(want_d).max())
+        np.testing.assert_allclose(du.T @ ho[i], want_o, atol=1e-4 * np.abs(want_o).max())
+
+
+def one_end_clamped(anchored: bool):
+    """A 6 x 4 x 4 block clamped on its low-x layer, its clamped phyxels anchored on the clamp
+    face (as ``sample_phyxels`` does) or at their centres; and the face's x [m]."""
+    scene = block_scene(size=(0.024, 0.016, 0.016))
+    samples = sample_phyxels(scene)
+    x = samples.positions[:, 0]
+    fixed = x < x.min() + 1e-9
+    anchors = clamp_anchors(samples.positions, fixed, 0) if anchored else samples.positions
+    samples = dataclasses.replace(samples, fixed=fixed, anchors=anchors)
+    return Model(samples, scene.material, SPACING), x.min() + SPACING / 2
+
+
+def test_clamped_phyxels_enter_their_neighbours_fits_on_the_clamp_face():
+    """Beside a clamp the displacement has a kink: zero on the clamped phyxels, the body's own
+    field in front of the clamp's face. The fits of the free phyxels see the clamped ones on
+    that face, where their zeros are boundary values of the body's smooth field: a quadratic
+    field that vanishes on the face has exact gradients in every free row, the first layer
+    included. Taken at their centres, half a spacing behind the face, the zeros smear the
+    kink over the first free layers: the first layer's gradient is off by over a fifth of
+    the field's largest (the clamp's softness that made the cantilever too soft,
+    docs/accuracy_mls.md)."""
+    coeffs = np.array([[0.02, 0.4, -0.3], [-0.01, 0.2, 0.5], [0.03, -0.6, 0.1]])
+
+    def errors(anchored):
+        model, face = one_end_clamped(anchored)
+        rest = model.rest.numpy().astype(np.float64)
+        fixed = model.fixed.numpy() != 0
+        if anchored:
+            anchors = model.anchors.numpy()
+            np.testing.assert_allclose(anchors[fixed, 0], face, atol=1e-9)
+            np.testing.assert_array_equal(anchors[~fixed], model.rest.numpy()[~fixed])
+        # u_a = (x - face) (c_a + e_a y + f_a z): zero on the face, quadratic in front of it
+        lever = np.column_stack([np.ones(len(rest)), rest[:, 1], rest[:, 2]]) @ coeffs.T
+        u = (rest[:, :1] - face) * lever * ~fixed[:, None]
+        want = np.zeros((len(rest), 3, 3))
+        want[:, :, 0] = lever
+        want[:, :, 1:] = (rest[:, 0] - face)[:, None, None] * coeffs[None, :, 1:]
+        solver = Solver(model, [0, 0, 0], 0.0)
+        state = model.state()
+        state.x.assign((rest + u).astype(np.float32))
+        err = np.abs(solver.gradients(state).numpy() - want).max(axis=(1, 2))
+        first = ~fixed & (rest[:, 0] < face + SPACING)
+        scale = np.abs(want[~fixed]).max()
+        return err[~fixed].max() / scale, err[first].max() / scale
+
+    anywhere, _ = errors(anchored=True)
+    assert anywhere < 1e-3
+    _, first_layer = errors(anchored=False)
+    assert first_layer > 0.2
+
+
+def test_the_cell_term_gives_a_bent_block_the_energy_that_nodal_quadrature_misses():
+    """Pure bending, u = (-k x z, nu k y z, k/2 (x^2 + nu (z^2 - y^2))): a strain linear in z,
+    sigma_xx = -E k z alone, an energy of E k^2 I L / 2. The fit's gradients are exact for it,
+    so a one-point (nodal) quadrature counts E k^2 z_i^2 / 2 at each phyxel: (1 - 1/n^2) of
+    the energy with n phyxels across the height (8/9 here); the cell term holds the rest.
+    (These uncut rows of quadratic fits have no stabilisation term, which would add about
+    0.55 / n^2 of the energy: the fit's misses of a quadratic field.)"""
+    size = np.array([0.024, 0.016, 0.012])
+    scene = block_scene(size=tuple(size))
+    model = Model(sample_phyxels(scene), scene.material, SPACING)
+    assert model.linear_fallback == 0 and model.regularised == 0  # a cell term in every row
+    assert not model.c.numpy().any()  # and no stabilisation
+    rest = model.rest.numpy().astype(np.float64)
+    nu, youngs, k = 0.45, 1.0e4, 0.05  # [-], [Pa], [1/m]: strains below 3e-4
+    x, y, z = rest.T
+    u = np.column_stack([-k * x * z, nu * k * y * z, 0.5 * k * (x ** 2 + nu * (z ** 2 - y ** 2))])
+    exact = 0.5 * youngs * k ** 2 * size[1] * size[2] ** 3 / 12 * size[0]
+    rows = model.rows(model.neighbours.numpy())
+    d, hd, ho, c = model_weights(model)
+    material = (model.volume.numpy().astype(np.float64), model.lam_stvk, model.mu, model.kv)
+
+    def energy(second=True):
+        h = (hd, ho) if second else ([np.zeros_like(w) for w in hd],) * 2
+        return ref.strain_energy(rest, rest + u, rows, d, *h, c, *material, model.ks)
+
+    assert energy() == pytest.approx(exact, rel=3e-3)
+    assert energy(second=False) == pytest.approx((1 - 1 / 3 ** 2) * exact, rel=3e-3)
+    solver = Solver(model, [0, 0, 0], 0.0)
+    state = model.state()
+    state.x.assign((rest + u).astype(np.float32))
+    assert solver.energy(state)["elastic"] == pytest.approx(energy(), rel=3e-3)
+
+
+#: Phyxels far off the block of ``with_lonely_phyxels``, too few for a quadratic fit [m].
+LONELY = np.array([[0.05, 0.0, 0.0], [0.051, 0.0, 0.0], [0.05, 0.0015, 0.0],
+                   [0.05, 0.0, 0.001], [0.0515, 0.001, 0.001]])
+
+
+def with_lonely_phyxels():
+    """The block of ``block_scene`` and the ``LONELY`` phyxels: rows with linear fits."""
+    scene = block_scene()
+    samples = sample_phyxels(scene)
+    pos = np.vstack([samples.positions, LONELY])
+    vol = np.concatenate([samples.volume, np.full(len(LONELY), samples.volume[0])])
+    model = Model(PhyxelSamples(pos, vol, vol * 1000.0, np.zeros(len(pos), bool), pos),
+                  scene.material, SPACING)
+    assert model.linear_fallback + model.regularised >= len(LONELY)
+    return model
+
+
+def test_rows_with_a_linear_fit_have_no_cell_term_and_match_the_oracle():
+    """Phyxels with too few neighbours for the quadratic fit (a block and a few lonely ones)
+    have no second derivatives, no cell term: the stabilisation energy resists their
+    zero-energy modes instead (and only theirs). Their forces are the oracle's, and minus
+    its energy's gradient."""
+    model = with_lonely_phyxels()
+    lonely = LONELY
+    rest = model.rest.numpy().astype(np.float64)
+    rows = model.rows(model.neighbours.numpy())
+    weights = model_weights(model)
+    curved = np.array([np.abs(h).sum() > 0 for h in weights[1]])
+    assert (~curved).sum() == model.linear_fallback + model.regularised
+    stabilised = np.array([np.abs(ci).sum() > 0 for ci in weights[3]])
+    np.testing.assert_array_equal(stabilised, ~curved)
+    args = (model.volume.numpy().astype(np.float64), model.lam_stvk, model.mu, model.kv,
+            model.ks)
+    rng = np.random.default_rng(6)
+    x = rest + rng.normal(size=rest.shape) * 2e-4
+    force = ref.elastic_forces(rest, x, rows, *weights, *args)
+    delta = rng.normal(size=rest.shape)
+    eps = 1e-7
+    slope = (ref.strain_energy(rest, x + eps * delta, rows, *weights, *args)
+             - ref.strain_energy(rest, x - eps * delta, rows, *weights, *args)) / (2 * eps)
+    assert -(force * delta).sum() == pytest.approx(slope, rel=1e-5)
+    solver = Solver(model, [0, 0, 0], 0.0)
+    state, out = model.state(), model.state()
+    state.x.assign(x.astype(np.float32))
+    solver.step(state, out, Control("cpu"), 1e-6)
+    got = out.v.numpy().astype(np.float64) * model.mass.numpy()[:, None] / 1e-6
+    np.testing.assert_allclose(got, force, atol=2e-3 * np.abs(force).max())
+    # the lonely phyxels' forces come from their rows of linear fits
+    assert np.abs(force[-len(lonely):]).max() > 1e-3 * np.abs(force).max()
 
 
 def test_patch_linear_field_gives_constant_strain_and_no_interior_force():
@@ -148,18 +311,18 @@ def test_rigid_rotation_has_no_strain_energy_and_no_force(cloud):
 def test_forces_match_oracle_and_are_minus_the_energy_gradient(cloud):
     model, rest, rows = cloud
     radii = model.radii.numpy().astype(np.float64)
-    d_ref, _ = ref.mls_vectors(rest, radii, rows)
-    c_ref = ref.stabilisation_weights(rest, radii, rows)
+    fit = ref.mls_vectors(rest, radii, rows, model.volume.numpy().astype(np.float64))
+    weights = (fit.d, fit.hd, fit.ho, ref.stabilisation_weights(rest, radii, rows, fit.basis))
     args = (model.volume.numpy().astype(np.float64), model.lam_stvk, model.mu, model.kv,
             model.ks)
     rng = np.random.default_rng(2)
     x = rest + rng.normal(size=rest.shape) * 3e-4  # about 10 % strain, well nonlinear
-    force = ref.elastic_forces(rest, x, rows, d_ref, c_ref, *args)
+    force = ref.elastic_forces(rest, x, rows, *weights, *args)
     # oracle: central differences of the oracle energy along a random direction
     delta = rng.normal(size=rest.shape)
     eps = 1e-7
-    slope = (ref.strain_energy(rest, x + eps * delta, rows, d_ref, c_ref, *args)
-             - ref.strain_energy(rest, x - eps * delta, rows, d_ref, c_ref, *args)) / (2 * eps)
+    slope = (ref.strain_energy(rest, x + eps * delta, rows, *weights, *args)
+             - ref.strain_energy(rest, x - eps * delta, rows, *weights, *args)) / (2 * eps)
     assert -(force * delta).sum() == pytest.approx(slope, rel=1e-5)
     # momentum: internal forces sum to zero, and so do their torques (rotation invariance)
     np.testing.assert_allclose(force.sum(axis=0), 0.0, atol=1e-9 * np.abs(force).max())
@@ -174,7 +337,7 @@ def test_forces_match_oracle_and_are_minus_the_energy_gradient(cloud):
     got = out.v.numpy().astype(np.float64) * model.mass.numpy()[:, None] / dt
     np.testing.assert_allclose(got, force, atol=2e-3 * np.abs(force).max())
     energy = solver.energy(state)["elastic"]
-    assert energy == pytest.approx(ref.strain_energy(rest, x, rows, d_ref, c_ref, *args),
+    assert energy == pytest.approx(ref.strain_energy(rest, x, rows, *weights, *args),
                                    rel=2e-3)
 
 
@@ -183,7 +346,7 @@ def test_integration_matches_oracle_substep():
     samples = sample_phyxels(scene)
     fixed = samples.fixed.copy()
     fixed[:5] = True
-    samples = type(samples)(samples.positions, samples.volume, samples.mass, fixed)
+    samples = dataclasses.replace(samples, fixed=fixed)
     model = Model(samples, scene.material, SPACING)
     gravity = np.array([0.0, -2.0, -9.81])
     solver = Solver(model, gravity, 3.0)
@@ -197,10 +360,9 @@ def test_integration_matches_oracle_substep():
     dt = 1e-4
     solver.step(state, out, Control("cpu"), dt)
     rows = model.rows(model.neighbours.numpy())
-    d = host_rows(model.d.numpy().astype(np.float64), model)
-    c = host_rows(model.c.numpy().astype(np.float64), model)
-    force = ref.elastic_forces(rest, x, rows, d, c, model.volume.numpy().astype(np.float64),
-                               model.lam_stvk, model.mu, model.kv, model.ks)
+    force = ref.elastic_forces(rest, x, rows, *model_weights(model),
+                               model.volume.numpy().astype(np.float64), model.lam_stvk,
+                               model.mu, model.kv, model.ks)
     x2, v2 = ref.integrate(x, v, model.mass.numpy().astype(np.float64), fixed, force, gravity,
                            3.0, dt)
     np.testing.assert_allclose(out.v.numpy(), v2, atol=1e-5)

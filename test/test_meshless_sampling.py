@@ -57,3 +57,9 @@ def test_fixed_region_clamps_the_chosen_end_slabs(ends, low, high):
     assert s.fixed[x < -0.016].all() == low and s.fixed[x > 0.016].all() == high
     assert not s.fixed[np.abs(x) < 0.014].any()
     assert s.fixed.sum() == 5 * 5 * 2 * (int(low) + int(high))  # 2 cells deep: 2 layers
+    # in their free neighbours' fits the clamped phyxels stand on the clamp faces, 2 cells in
+    np.testing.assert_array_equal(s.anchors[~s.fixed], s.positions[~s.fixed])
+    np.testing.assert_array_equal(s.anchors[:, 1:], s.positions[:, 1:])
+    faces = s.anchors[s.fixed, 0]
+    np.testing.assert_allclose(np.abs(faces), 0.016, atol=1e-12)
+    assert ((faces < 0) == (x[s.fixed] < 0)).all()

@@ -1,13 +1,15 @@
 """The meshless solver over many steps: energy, stability where such methods fail, contact,
 plasticity, and the cantilever against scikit-fem."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from surgical_cut import load_scene
 from surgical_cut.cut_surface import NodeCoupling
 from surgical_cut.meshless import Control, ImplicitSolver, Model, Solver, Substepper, sample_phyxels
-from surgical_cut.meshless.sampling import PhyxelSamples
+from surgical_cut.meshless.sampling import PhyxelSamples, clamp_anchors
 from surgical_cut.reference.cantilever import (Cantilever, euler_bernoulli_tip_deflection,
                                                fem_tip_deflection)
 
@@ -17,11 +19,16 @@ from test_meshless_kernels import block_scene
 def clamped_block(spacing=0.004, damping=0.0, gravity=(0.0, 0.0, -9.81), **material):
     scene = block_scene(spacing=spacing, damping=damping, **material)
     samples = sample_phyxels(scene)
+    model = Model(clamped_ends(samples), scene.material, spacing)
+    return model, Solver(model, gravity, damping)
+
+
+def clamped_ends(samples):
+    """``samples`` with their two x end layers clamped."""
     x = samples.positions[:, 0]
     fixed = (x < x.min() + 1e-9) | (x > x.max() - 1e-9)
-    model = Model(PhyxelSamples(samples.positions, samples.volume, samples.mass, fixed),
-                  scene.material, spacing)
-    return model, Solver(model, gravity, damping)
+    return dataclasses.replace(samples, fixed=fixed,
+                               anchors=clamp_anchors(samples.positions, fixed, 0))
 
 
 def assert_sane(state, limit=0.05):
@@ -91,7 +98,7 @@ def test_phyxel_with_three_neighbours_is_regularised_and_stays_finite():
                        [0.05, 0.0, 0.001]])
     pos = np.vstack([samples.positions, lonely])
     vol = np.concatenate([samples.volume, np.full(4, samples.volume[0])])
-    model = Model(PhyxelSamples(pos, vol, vol * 1000.0, np.zeros(len(pos), bool)),
+    model = Model(PhyxelSamples(pos, vol, vol * 1000.0, np.zeros(len(pos), bool), pos),
                   scene.material, 0.004)
     assert model.few_neighbours >= 4 and model.linear_fallback >= 4
     solver = Solver(model, [0, 0, -9.81], 1.0)
@@ -107,10 +114,7 @@ def test_sheet_one_phyxel_thick_is_regularised_and_hangs_stably():
     scene = block_scene(size=(0.04, 0.02, 0.004))
     samples = sample_phyxels(scene)
     assert np.ptp(samples.positions[:, 2]) == 0.0  # one layer
-    x = samples.positions[:, 0]
-    fixed = (x < x.min() + 1e-9) | (x > x.max() - 1e-9)
-    model = Model(PhyxelSamples(samples.positions, samples.volume, samples.mass, fixed),
-                  scene.material, 0.004)
+    model = Model(clamped_ends(samples), scene.material, 0.004)
     assert model.regularised == model.count  # no neighbour off the plane: rank 2
     solver = Solver(model, [0, 0, -9.81], 5.0)
     stepper = Substepper(solver)
@@ -209,9 +213,9 @@ def test_cantilever_sags_close_to_fem_and_beam_theory(solver_class):
     tip = -NodeCoupling(model, beam.tip[None]).displacements(solver, stepper.state)[0].numpy()
     fem = fem_tip_deflection(beam, cells_per_height=4)
     assert fem == pytest.approx(euler_bernoulli_tip_deflection(beam), rel=0.05)
-    # four phyxels across the height: about 13 % too soft (docs/results/meshless_accuracy-cpu.md has the
-    # convergence); a regression bound, not the accuracy goal
-    assert tip[0, 2] == pytest.approx(fem, rel=0.2)
+    # four phyxels across the height: about 3 % too soft (docs/accuracy_mls.md has the
+    # convergence); the goal, 5 % at five across, holds here already
+    assert tip[0, 2] == pytest.approx(fem, rel=0.05)
 
 
 

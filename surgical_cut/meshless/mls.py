@@ -89,21 +89,24 @@ def find_neighbourhoods(grid: wp.HashGrid, points: wp.array, queries: wp.array, 
 
 def fit_rows(model: Model, refit: wp.array, basis: wp.array, rest_stiffness: wp.array) -> None:
     """Fits the MLS weights of ``model``'s rows from their pair weights
-    (``compute_mls_matrices``): its ``d``, ``c`` and their sums, their reverse-row copies
-    ``rev_d``, ``rev_c``, ``elastic_volume`` and ``stiffness``, for the rows flagged in
-    ``refit`` (N,) int32, or all where it is empty. ``basis`` (N,) int32 receives each
-    fitted row's fit (0 quadratic, 1 linear, 2 pseudo-inverted); ``rest_stiffness`` (N,)
-    holds the uncut rows' stiffness that a refit may reach, empty before there is one."""
+    (``compute_mls_matrices``): its ``d``, ``hd``, ``ho``, ``c`` and their sums, their
+    reverse-row copies ``rev_d``, ``rev_hd``, ``rev_ho``, ``rev_c``, ``elastic_volume`` and
+    ``stiffness``, for the rows flagged in ``refit`` (N,) int32, or all where it is empty.
+    ``basis`` (N,) int32 receives each fitted row's fit (0 quadratic, 1 linear, 2
+    pseudo-inverted); ``rest_stiffness`` (N,) holds the uncut rows' stiffness that a refit
+    may reach, empty before there is one."""
     m = model
     if m.count == 0:
         return
     wp.launch(compute_mls_matrices, dim=m.count,
-              inputs=[m.rest, m.radii, m.edge_base, m.degree, m.edge_stride, m.neighbours,
-                      m.pair_weights, RANK_TOLERANCE, m.volume, FULL_NEIGHBOURS, refit],
-              outputs=[m.d, m.d_sum, m.c, m.c_moment, m.c_sum, basis, m.elastic_volume,
-                       m.stiffness, m.stiffness_cap, rest_stiffness], device=m.device)
-    wp.launch(copy_reverse_rows, dim=len(m.rev_edge), inputs=[m.rev_edge, m.d, m.c],
-              outputs=[m.rev_d, m.rev_c], device=m.device)
+              inputs=[m.rest, m.anchors, m.fixed, m.radii, m.edge_base, m.degree,
+                      m.edge_stride, m.neighbours, m.pair_weights, RANK_TOLERANCE, m.volume,
+                      FULL_NEIGHBOURS, refit],
+              outputs=[m.d, m.d_sum, m.hd, m.hd_sum, m.ho, m.ho_sum, m.c, m.c_moment,
+                       m.c_sum, basis, m.elastic_volume, m.stiffness, m.stiffness_cap,
+                       rest_stiffness], device=m.device)
+    wp.launch(copy_reverse_rows, dim=len(m.rev_edge), inputs=[m.rev_edge, m.d, m.hd, m.ho, m.c],
+              outputs=[m.rev_d, m.rev_hd, m.rev_ho, m.rev_c], device=m.device)
 
 
 def displacement_gradients(model: Model, x: wp.array, out: wp.array) -> None:

@@ -18,9 +18,18 @@ Conventions (used everywhere in ``meshless/`` and its oracle ``reference/meshles
   transpose of the paper's ``grad u``) and the deformation gradient ``F_i = I + D_i``;
 - ``d_ij`` comes from a quadratic least-squares fit (see ``compute_mls_matrices``), which
   extends eq. 4 so that faces, where neighbours are one-sided, bend as stiffly as they
-  should; eq. 4's linear fit is the fallback where neighbours are too few;
+  should; eq. 4's linear fit is the fallback where neighbours are too few. In the rows of
+  phyxels that are not fixed, a clamped neighbour enters the fit at its anchor, on the face
+  of the clamp (``sampling.clamp_anchors``), not at its centre;
+- the fit's second derivatives, scaled by the radius of gyration ``r_i = vol_i^(1/3) /
+  sqrt(12)`` of phyxel i's cell [m] (its second moment about its centre per axis is
+  ``vol_i r_i^2``): ``G_d = sum_j (u_j - u_i) hd_ij^T``, ``G_o = sum_j (u_j - u_i) ho_ij^T``
+  hold the columns ``r_i (u_xx, u_yy, u_zz)`` and ``r_i (u_xy, u_yz, u_zx)`` of each
+  component of u [-]; zero for a linear fit (``elasticity.py``'s cell term);
 - the stabilisation weights ``c_ij = w_ij / tr(A_i)`` (``elasticity.py``'s stabilisation
-  energy).
+  energy), from the neighbours' own positions, in the rows of linear fits (no second
+  derivatives, no cell term); 0 in a quadratic fit's row, whose cell term resists the
+  zero-energy modes of nodal integration.
 """
 
 from __future__ import annotations
@@ -130,11 +139,19 @@ def fill_neighbours(grid: wp.uint64, points: wp.array(dtype=wp.vec3),
             k += 1
 
 
+@wp.func
+def compute_row_weight_norm(d: wp.vec3, hd: wp.vec3, ho: wp.vec3):
+    """|b| [1/m] of the coefficients b that one displacement component of a phyxel has in a
+    row's D and in its scaled gradients of F (``d``, and ``hd``, ``ho`` as they enter the
+    three dF_b): the row's stiffness per unit volume and modulus is bounded by the square of
+    the sum of these norms over the row (Gershgorin)."""
+    return wp.sqrt(wp.dot(d, d) + wp.dot(hd, hd) + 2.0 * wp.dot(ho, ho))
+
+
 # float64: the fit must reproduce linear fields to float32 round-off, which a float32
 # factorisation of the 9 x 9 moment matrix does not (its errors reach 1e-4).
 mat99 = wp.types.matrix(shape=(9, 9), dtype=wp.float64)
 vec9 = wp.types.vector(length=9, dtype=wp.float64)
-mat93 = wp.types.matrix(shape=(9, 3), dtype=wp.float64)
 
 
 @wp.func
@@ -165,7 +182,8 @@ def compute_linear_inverse(a: wp.mat33, rank_tolerance: float):
 
 
 @wp.kernel
-def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=float),
+def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), anchors: wp.array(dtype=wp.vec3),
+                         fixed: wp.array(dtype=wp.int32), radii: wp.array(dtype=float),
                          base: wp.array(dtype=wp.int32),
                          degree: wp.array(dtype=wp.int32), stride: int,
                          neighbours: wp.array(dtype=wp.int32),
@@ -173,32 +191,40 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
                          volume: wp.array(dtype=float), full_neighbours: float,
                          rows: wp.array(dtype=wp.int32),
                          d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
+                         hd: wp.array(dtype=wp.vec3), hd_sum: wp.array(dtype=wp.vec3),
+                         ho: wp.array(dtype=wp.vec3), ho_sum: wp.array(dtype=wp.vec3),
                          c: wp.array(dtype=float), c_moment: wp.array(dtype=wp.mat33),
                          c_sum: wp.array(dtype=wp.vec3), basis: wp.array(dtype=wp.int32),
                          elastic_volume: wp.array(dtype=float), stiffness: wp.array(dtype=float),
                          stiffness_cap: float, rest_stiffness: wp.array(dtype=float)):
-    """Gradient weights d_ij [1/m] per neighbour, their sum per phyxel, the stabilisation
-    weights c_ij = w_ij / tr(A_i) [1/m^2] and their rest moments per phyxel,
-    ``c_moment = sum_j c_ij x_ij x_ij^T`` [-] and ``c_sum = sum_j c_ij x_ij`` [1/m].
+    """Gradient weights d_ij [1/m] per neighbour, the scaled second-derivative weights hd_ij,
+    ho_ij [1/m] (module docstring), their sums per phyxel, the stabilisation weights
+    c_ij = w_ij / tr(A_i) [1/m^2] of a row with a linear fit (0 in a quadratic fit's) and
+    their rest moments per phyxel, ``c_moment = sum_j c_ij x_ij x_ij^T`` [-] (its trace 1
+    in a stabilised row, else 0) and ``c_sum = sum_j c_ij x_ij`` [1/m].
 
-    The gradient is that of a weighted least-squares fit of u_j - u_i by a quadratic
-    polynomial in x_ij (9 terms; the fit of eq. 4 extended, so that a bending field, quadratic,
-    has the exact gradient even at a face where the neighbours are one-sided): d_ij holds the
-    gradient rows of M^-1 q(x_ij) w_ij. Its Cholesky factorisation is checked pivot by pivot;
-    a phyxel whose neighbours cannot carry a quadratic (``basis[i] = 1``) falls back to the
-    linear fit of eq. 4, d_ij = A^+ x_ij w_ij, and where even A_i is not of full rank (e.g.
-    one-phyxel sheet) its eigen pseudo-inverse drops the missing directions
-    (``basis[i] = 2``). A phyxel without weighted neighbours has no gradient (``basis[i] = 2``).
+    The weights are those of a weighted least-squares fit of u_j - u_i by a quadratic
+    polynomial in the neighbour's offset (9 terms; the fit of eq. 4 extended, so that a
+    bending field, quadratic, has the exact gradient even at a face where the neighbours are
+    one-sided): rows of M^-1 q(x_ij) w_ij. The offset is ``anchors[j] - rest[i]`` in the row
+    of a phyxel not ``fixed`` (a clamped neighbour on its clamp's face), ``rest[j] - rest[i]``
+    in a fixed one's. Its Cholesky factorisation is checked pivot by pivot; a phyxel whose
+    neighbours cannot carry a quadratic (``basis[i] = 1``) falls back to the linear fit of
+    eq. 4, d_ij = A^+ x_ij w_ij (no second derivatives), and where even A_i is not of full
+    rank (e.g. one-phyxel sheet) its eigen pseudo-inverse drops the missing directions
+    (``basis[i] = 2``). A phyxel without weighted neighbours has no gradient
+    (``basis[i] = 2``).
 
     Only rows flagged in ``rows`` are recomputed (all when it is empty). A phyxel whose
     neighbours' pair weights sum to less than ``full = min(full_neighbours, degree)`` carries
     its energy on ``elastic_volume = volume * sum / full`` [m^3]: MLS normalises the weights, so
     without this a phyxel that a cut left a thread of weak bonds would still pull on them
     with its whole volume's stiffness. And a refitted row may not be stiffer than most rows
-    of the uncut body: ``stiffness = (sum_j |d_ij| + |sum_j d_ij|)^2`` [1/m^2] bounds the
-    largest eigenvalue of a row's stiffness per unit volume (a fit from a few one-sided
-    neighbours extrapolates, its d_ij grow); where it exceeds both ``stiffness_cap`` and
-    the row's own ``rest_stiffness`` (when given), the elastic volume shrinks by the ratio.
+    of the uncut body: ``stiffness = (sum_j |b_ij| + |b_ii|)^2`` [1/m^2]
+    (``compute_row_weight_norm``) bounds the largest eigenvalue of a row's stiffness per unit
+    volume and modulus (a fit from a few one-sided neighbours extrapolates, its weights
+    grow); where it exceeds both ``stiffness_cap`` and the row's own ``rest_stiffness``
+    (when given), the elastic volume shrinks by the ratio.
     """
     i = wp.tid()
     if rows.shape[0] > 0:
@@ -206,15 +232,22 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
             return
     x = rest[i]
     h = radii[i]
-    a = wp.mat33(0.0)
+    a = wp.mat33(0.0)  # of the neighbours' own offsets: the stabilisation's weights
+    a_fit = wp.mat33(0.0)  # of the fit's offsets: its linear fallback
     m = mat99(0.0)
     for slot in range(degree[i]):
         k = base[i] + slot * stride
-        xij = rest[neighbours[k]] - x
+        nb = neighbours[k]
+        xij = rest[nb] - x
         w = compute_kernel_weight(wp.length(xij), h) * pair_weights[k]
         a += w * wp.outer(xij, xij)
-        q = compute_quadratic_basis(xij, h)
-        m += wp.float64(w) * wp.outer(q, q)
+        xf = xij
+        if fixed[i] == 0:
+            xf = anchors[nb] - x
+        wf = compute_kernel_weight(wp.length(xf), h) * pair_weights[k]
+        a_fit += wf * wp.outer(xf, xf)
+        q = compute_quadratic_basis(xf, h)
+        m += wp.float64(wf) * wp.outer(q, q)
     # Cholesky m = L L^T in place (lower triangle), with a relative pivot test
     top = wp.float64(0.0)
     for r in range(9):
@@ -238,10 +271,10 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
                     for t in range(col):
                         v -= m[r, t] * m[col, t]
                     m[r, col] = v / piv
-    # columns z_b = M^-1 e_b, b = 0..2 (the gradient rows, M symmetric)
-    z = mat93()
+    # z = M^-1, column by column (M symmetric: its rows too)
+    z = mat99()
     if quadratic == 1:
-        for b in range(3):
+        for b in range(9):
             y = vec9()
             for r in range(9):
                 v = wp.float64(0.0)
@@ -259,41 +292,64 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
     inv = wp.mat33(0.0)
     flag = int(0)
     if quadratic == 0:
-        inv, flag = compute_linear_inverse(a, rank_tolerance)
+        inv, flag = compute_linear_inverse(a_fit, rank_tolerance)
         basis[i] = 1 + flag
     else:
         basis[i] = 0
-    trace = wp.trace(a)
+    gyration = wp.pow(volume[i], 1.0 / 3.0) / wp.sqrt(12.0)
+    trace = float(0.0)  # a quadratic fit's row: its cell term stabilises it
+    if quadratic == 0:
+        trace = wp.trace(a)
     present = float(0.0)
-    spread = float(0.0)
     total = wp.vec3(0.0)
+    total_d = wp.vec3(0.0)
+    total_o = wp.vec3(0.0)
     cs = wp.vec3(0.0)
     for slot in range(degree[i]):
         k = base[i] + slot * stride
-        xij = rest[neighbours[k]] - x
+        nb = neighbours[k]
+        xij = rest[nb] - x
         w = compute_kernel_weight(wp.length(xij), h) * pair_weights[k]
-        dk = inv * xij * w
+        xf = xij
+        if fixed[i] == 0:
+            xf = anchors[nb] - x
+        wf = compute_kernel_weight(wp.length(xf), h) * pair_weights[k]
+        dk = inv * xf * wf
+        hdk = wp.vec3(0.0)
+        hok = wp.vec3(0.0)
         if quadratic == 1:
-            q = compute_quadratic_basis(xij, h)
-            dk = wp.vec3(wp.float64(w / h) * (wp.transpose(z) * q))
+            coef = z * compute_quadratic_basis(xf, h)  # M^-1 q: the fit's coefficients / w
+            dk = wp.vec3(wp.float64(wf / h) * wp.vec3d(coef[0], coef[1], coef[2]))
+            s2 = wp.float64(wf * gyration / (h * h))
+            hdk = wp.vec3(s2 * wp.vec3d(coef[3], coef[4], coef[5]) * wp.float64(2.0))
+            hok = wp.vec3(s2 * wp.vec3d(coef[6], coef[7], coef[8]))
         d[k] = dk
+        hd[k] = hdk
+        ho[k] = hok
         total += dk
-        spread += wp.length(dk)
+        total_d += hdk
+        total_o += hok
         present += pair_weights[k]
         c[k] = 0.0
         if trace > 0.0:
             c[k] = w / trace
             cs += c[k] * xij
     d_sum[i] = total
+    hd_sum[i] = total_d
+    ho_sum[i] = total_o
     c_sum[i] = cs
     c_moment[i] = wp.mat33(0.0)
     if trace > 0.0:
         c_moment[i] = a / trace
+    spread = compute_row_weight_norm(total, total_d, total_o)
+    for slot in range(degree[i]):
+        k = base[i] + slot * stride
+        spread += compute_row_weight_norm(d[k], hd[k], ho[k])
     full = wp.min(full_neighbours, float(degree[i]))
     scale = float(1.0)
     if present < full:
         scale = present / full
-    stiff = (spread + wp.length(total)) * (spread + wp.length(total))
+    stiff = spread * spread
     stiffness[i] = stiff
     if rest_stiffness.shape[0] > 0:
         cap = wp.max(stiffness_cap, rest_stiffness[i])
@@ -304,13 +360,17 @@ def compute_mls_matrices(rest: wp.array(dtype=wp.vec3), radii: wp.array(dtype=fl
 
 @wp.kernel
 def copy_reverse_rows(rev_edge: wp.array(dtype=wp.int32), d: wp.array(dtype=wp.vec3),
+                      hd: wp.array(dtype=wp.vec3), ho: wp.array(dtype=wp.vec3),
                       c: wp.array(dtype=float), rev_d: wp.array(dtype=wp.vec3),
+                      rev_hd: wp.array(dtype=wp.vec3), rev_ho: wp.array(dtype=wp.vec3),
                       rev_c: wp.array(dtype=float)):
-    """d [1/m] and c [1/m^2] of each reverse-row slot's edge, in reverse-row order (a slot
-    past a row's end copies edge 0's: never read)."""
+    """d, hd, ho [1/m] and c [1/m^2] of each reverse-row slot's edge, in reverse-row order (a
+    slot past a row's end copies edge 0's: never read)."""
     s = wp.tid()
     k = rev_edge[s]
     rev_d[s] = d[k]
+    rev_hd[s] = hd[k]
+    rev_ho[s] = ho[k]
     rev_c[s] = c[k]
 
 

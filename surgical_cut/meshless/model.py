@@ -15,7 +15,8 @@ from .sampling import PhyxelSamples
 
 __all__ = ["Model", "State"]
 
-#: Stiffness of the stabilisation term (see ``elasticity.py``), as a multiple of mu.
+#: Stiffness of the stabilisation term of the rows of linear fits (see ``elasticity.py``), as
+#: a multiple of mu.
 STABILISATION = 0.5
 #: Rows of this many consecutive phyxels are interleaved on CUDA devices, so that a warp's
 #: threads read neighbour slot s of their rows from one contiguous run (coalesced).
@@ -64,21 +65,25 @@ class State:
 class Model:
     """Static description of the meshless body on one device.
 
-    Arrays (device): ``rest`` [m] (N,) vec3, ``mass`` [kg], ``volume`` [m^3], the
+    Arrays (device): ``rest`` [m] (N,) vec3, ``anchors`` [m] (N,) vec3 (where each phyxel
+    stands in the fits of its unfixed neighbours: ``sampling.clamp_anchors``), ``mass``
+    [kg], ``volume`` [m^3], the
     ``elastic_volume`` [m^3] its energy is integrated over (less than ``volume`` where cuts
     left a phyxel few bonds, or a fit stiffer than most of the uncut body's and than its own
     uncut one: ``stiffness`` and ``stiffness_cap``, see ``compute_mls_matrices``) and
     ``radii`` (support h_i) [m] (N,) float, ``fixed`` (N,) int32. Neighbour rows in sliced
     layout (``mls_kernels.py``): ``edge_base``, ``degree`` (N,) int32 and ``edge_stride``;
     per edge slot (S,) ``neighbours`` and ``slot_owner`` (the phyxel whose row it is) int32,
-    ``pair_weights`` float (1 = fully visible), ``d`` vec3 [1/m] and stabilisation weights
-    ``c`` [1/m^2], with ``d_sum`` (N,) vec3 and the rest moments ``c_moment`` (N,) mat33
-    and ``c_sum`` (N,) vec3 of ``c``. Reverse rows (the
+    ``pair_weights`` float (1 = fully visible), ``d`` vec3 [1/m], the scaled second-derivative
+    weights ``hd``, ``ho`` vec3 [1/m] (``mls_kernels.py``) and stabilisation weights
+    ``c`` [1/m^2], with ``d_sum``, ``hd_sum``, ``ho_sum`` (N,) vec3 and the rest moments
+    ``c_moment`` (N,) mat33 and ``c_sum`` (N,) vec3 of ``c``. Reverse rows (the
     edge slots of the rows that list each phyxel) ``rev_base``, ``rev_degree`` (N,) and
     ``rev_edge`` in the same layout, with each slot's ``rev_owner`` (the row's phyxel) and
-    copies ``rev_d``, ``rev_c`` of its edge's d and c (the implicit solver's stiffness
-    gather reads them in order); ``twin_slot`` (S,) the slot of each pair in the other
-    phyxel's row (-1: not listed there). ``edge_count`` real edges, ``edge_slots`` S >= it.
+    copies ``rev_d``, ``rev_hd``, ``rev_ho``, ``rev_c`` of its edge's weights (the implicit
+    solver's stiffness gather reads them in order); ``twin_slot`` (S,) the slot of each pair
+    in the other phyxel's row (-1: not listed there). ``edge_count`` real edges,
+    ``edge_slots`` S >= it.
     Material: ``lam_stvk``, ``mu``, ``kv``, ``ks`` [Pa] and the plasticity numbers.
 
     Counts: ``linear_fallback`` phyxels whose gradient is the linear fit of eq. 4 (too few
@@ -95,6 +100,7 @@ class Model:
         self.count = len(samples.positions)
         n = self.count
         self.rest = wp.array(samples.positions, dtype=wp.vec3, device=device)
+        self.anchors = wp.array(samples.anchors, dtype=wp.vec3, device=device)
         self.mass = wp.array(samples.mass, dtype=float, device=device)
         self.volume = wp.array(samples.volume, dtype=float, device=device)
         self.fixed = wp.array(samples.fixed.astype(np.int32), dtype=wp.int32, device=device)
@@ -142,6 +148,10 @@ class Model:
         self.pair_weights = wp.full(size, 1.0, dtype=float, device=device)
         self.d = wp.zeros(size, dtype=wp.vec3, device=device)
         self.d_sum = wp.zeros(n, dtype=wp.vec3, device=device)
+        self.hd = wp.zeros(size, dtype=wp.vec3, device=device)
+        self.hd_sum = wp.zeros(n, dtype=wp.vec3, device=device)
+        self.ho = wp.zeros(size, dtype=wp.vec3, device=device)
+        self.ho_sum = wp.zeros(n, dtype=wp.vec3, device=device)
         self.c = wp.zeros(size, dtype=float, device=device)
         self.c_moment = wp.zeros(n, dtype=wp.mat33, device=device)
         self.c_sum = wp.zeros(n, dtype=wp.vec3, device=device)
@@ -174,6 +184,8 @@ class Model:
         self.rev_edge = wp.array(rev_edge, dtype=wp.int32, device=d)
         self.rev_owner = wp.array(self.slot_owner.numpy()[rev_edge], dtype=wp.int32, device=d)
         self.rev_d = wp.zeros(len(rev_edge), dtype=wp.vec3, device=d)
+        self.rev_hd = wp.zeros(len(rev_edge), dtype=wp.vec3, device=d)
+        self.rev_ho = wp.zeros(len(rev_edge), dtype=wp.vec3, device=d)
         self.rev_c = wp.zeros(len(rev_edge), dtype=float, device=d)
 
     def _twins(self, owners: np.ndarray, targets: np.ndarray, slots: np.ndarray) -> None:
@@ -196,7 +208,8 @@ class Model:
         return [by_edge[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
     def update_mls(self, rows: wp.array | None = None) -> None:
-        """Recomputes A_i^-1, ``d``, ``c`` and ``elastic_volume`` from ``pair_weights`` (after
+        """Recomputes the fit's ``d``, ``hd``, ``ho``, ``c`` and ``elastic_volume`` from
+        ``pair_weights`` (after
         a cut changed them), for the rows flagged in ``rows`` (N,) int32, or all
         (``mls.fit_rows``)."""
         flags = wp.zeros(0, dtype=wp.int32, device=self.device) if rows is None else rows

@@ -11,18 +11,20 @@ from ..scene import Scene
 from ..shapes import shape_surface
 from ..splitting_cubes.kernels import label_inside_points
 
-__all__ = ["PhyxelSamples", "sample_phyxels", "inside_shape"]
+__all__ = ["PhyxelSamples", "sample_phyxels", "inside_shape", "clamp_anchors"]
 
 
 @dataclass(frozen=True)
 class PhyxelSamples:
-    """Rest positions [m] (N, 3) float64, volume [m^3] and mass [kg] per phyxel (N,), and
-    whether each is clamped by the scene's fixed region (N,) bool."""
+    """Rest positions [m] (N, 3) float64, volume [m^3] and mass [kg] per phyxel (N,),
+    whether each is clamped by the scene's fixed region (N,) bool, and where each stands in
+    the MLS fits of its unclamped neighbours [m] (N, 3) (``clamp_anchors``)."""
 
     positions: np.ndarray
     volume: np.ndarray
     mass: np.ndarray
     fixed: np.ndarray
+    anchors: np.ndarray
 
 
 def inside_shape(scene: Scene, points: np.ndarray, device: str = "cpu") -> np.ndarray:
@@ -62,8 +64,9 @@ def sample_phyxels(scene: Scene, jitter: float = 0.0, seed: int = 0,
             jitter * cell)
     points = points[inside_shape(scene, points, device)]
     volume = np.full(len(points), float(np.prod(cell)))
-    return PhyxelSamples(points, volume, volume * scene.material.density,
-                         fixed_phyxels(scene, points))
+    fixed = fixed_phyxels(scene, points)
+    return PhyxelSamples(points, volume, volume * scene.material.density, fixed,
+                         clamp_anchors(points, fixed, scene.fixed_region.axis))
 
 
 def fixed_phyxels(scene: Scene, points: np.ndarray) -> np.ndarray:
@@ -76,3 +79,30 @@ def fixed_phyxels(scene: Scene, points: np.ndarray) -> np.ndarray:
     low = coord < lo + region.depth
     high = coord > hi - region.depth
     return {"both": low | high, "low": low, "high": high}[region.ends]
+
+
+def clamp_anchors(positions: np.ndarray, fixed: np.ndarray, axis: int) -> np.ndarray:
+    """Where each phyxel stands in the MLS fits of its unclamped neighbours [m] (N, 3): at
+    its position, except a clamped one, moved along ``axis`` onto the face of its clamp
+    (halfway between the last clamped and the first free layer at its end of the body).
+
+    The clamp holds the body in front of that face at u = 0 while the body bends: the
+    displacement has a kink there. A fit that took the clamped phyxels' zeros at their
+    centres, behind the face, would smear the kink into the first free layers (their
+    gradient about half the true one at 5 phyxels across a cantilever,
+    ``docs/accuracy_mls.md``); on the face, the zeros are samples of the body's own smooth
+    field, its boundary values.
+    """
+    out = np.array(positions, np.float64)
+    fixed = np.asarray(fixed, bool)
+    if not fixed.any() or fixed.all():
+        return out
+    coord = out[:, axis].copy()
+    free = coord[~fixed]
+    low = fixed & (coord < free.min())
+    high = fixed & (coord > free.max())
+    if low.any():
+        out[low, axis] = 0.5 * (coord[low].max() + free.min())
+    if high.any():
+        out[high, axis] = 0.5 * (coord[high].min() + free.max())
+    return out

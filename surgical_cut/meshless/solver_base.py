@@ -90,7 +90,7 @@ class SolverBase(ABC):
         if m.count:
             wp.launch(compute_strain_energy, dim=m.count,
                       inputs=[m.rest, state.x, m.edge_base, m.degree, m.edge_stride,
-                              m.neighbours, m.d, m.c, m.elastic_volume,
+                              m.neighbours, m.d, m.hd, m.ho, m.c, m.elastic_volume,
                               m.lam_stvk, m.mu, m.kv, m.ks],
                       outputs=[e], device=m.device)
         mass = m.mass.numpy().astype(np.float64)
@@ -108,7 +108,8 @@ class SolverBase(ABC):
         yld, creep, cap = m.plastic_numbers
         wp.launch(compute_phyxel_forces, dim=m.count,
                   inputs=[m.rest, state_in.x, m.edge_base, m.degree, m.edge_stride, m.neighbours,
-                          m.d, m.d_sum, m.c, m.c_moment, m.c_sum, m.elastic_volume,
+                          m.d, m.d_sum, m.hd, m.hd_sum, m.ho, m.ho_sum, m.c, m.c_moment,
+                          m.c_sum, m.elastic_volume,
                           m.lam_stvk, m.mu, m.kv, m.ks, yld, creep, cap, dt, state_in.plastic],
                   outputs=[state_out.plastic, self.own_force, self.pair_force, self.counters],
                   device=m.device)

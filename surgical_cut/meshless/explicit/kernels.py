@@ -10,6 +10,7 @@ import warp as wp
 
 from ..contact import compute_speed_clamp, compute_tool_contact
 from ..control import ToolCapsule
+from ..mls_kernels import compute_row_weight_norm
 
 wp.set_module_options({"enable_backward": False})
 
@@ -61,18 +62,24 @@ def integrate_phyxels(x_in: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec
 @wp.kernel
 def compute_row_spread(base: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32),
                        stride: int, d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
+                       hd: wp.array(dtype=wp.vec3), hd_sum: wp.array(dtype=wp.vec3),
+                       ho: wp.array(dtype=wp.vec3), ho_sum: wp.array(dtype=wp.vec3),
                        volume: wp.array(dtype=float), spread: wp.array(dtype=float)):
-    """vol_i (sum_j |d_ij| + |sum_j d_ij|) [m^2]: the absolute row sum of phyxel i's gradient
-    operator, times its elastic volume."""
+    """vol_i (sum_j |b_ij| + |b_ii|) [m^2]: the absolute row sum of phyxel i's operator
+    (its gradient and scaled gradients of F, ``compute_row_weight_norm``), times its
+    elastic volume."""
     i = wp.tid()
-    total = wp.length(d_sum[i])
+    total = compute_row_weight_norm(d_sum[i], hd_sum[i], ho_sum[i])
     for s in range(degree[i]):
-        total += wp.length(d[base[i] + s * stride])
+        k = base[i] + s * stride
+        total += compute_row_weight_norm(d[k], hd[k], ho[k])
     spread[i] = volume[i] * total
 
 
 @wp.kernel
 def compute_stiffness_bound(d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
+                            hd: wp.array(dtype=wp.vec3), hd_sum: wp.array(dtype=wp.vec3),
+                            ho: wp.array(dtype=wp.vec3), ho_sum: wp.array(dtype=wp.vec3),
                             mass: wp.array(dtype=float), fixed: wp.array(dtype=wp.int32),
                             rev_base: wp.array(dtype=wp.int32),
                             rev_degree: wp.array(dtype=wp.int32), stride: int,
@@ -81,14 +88,14 @@ def compute_stiffness_bound(d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp
                             spread: wp.array(dtype=float), volume: wp.array(dtype=float),
                             bound: wp.array(dtype=float)):
     """Gershgorin bound of phyxel j's row of M^-1 K divided by the elastic modulus
-    [1/(kg m)]: (1/m_j) times the sum, over the rows i that involve j, of |coefficient of j
-    in D_i| times row i's spread. Its maximum over the body bounds omega_max^2 / modulus."""
+    [1/(kg m)]: (1/m_j) times the sum, over the rows i that involve j, of |coefficients of j
+    in row i| times row i's spread. Its maximum over the body bounds omega_max^2 / modulus."""
     j = wp.tid()
     if fixed[j] != 0:
         bound[j] = 0.0
         return
-    total = wp.length(d_sum[j]) * spread[j]
+    total = compute_row_weight_norm(d_sum[j], hd_sum[j], ho_sum[j]) * spread[j]
     for s in range(rev_degree[j]):
         k = rev_edge[rev_base[j] + s * stride]
-        total += wp.length(d[k]) * spread[slot_owner[k]]
+        total += compute_row_weight_norm(d[k], hd[k], ho[k]) * spread[slot_owner[k]]
     bound[j] = total / mass[j]

@@ -80,10 +80,12 @@ class Solver(SolverBase):
         spread = wp.zeros(m.count, dtype=float, device=m.device)
         bound = wp.zeros(m.count, dtype=float, device=m.device)
         wp.launch(compute_row_spread, dim=m.count,
-                  inputs=[m.edge_base, m.degree, m.edge_stride, m.d, m.d_sum, m.elastic_volume],
+                  inputs=[m.edge_base, m.degree, m.edge_stride, m.d, m.d_sum, m.hd, m.hd_sum,
+                          m.ho, m.ho_sum, m.elastic_volume],
                   outputs=[spread], device=m.device)
         wp.launch(compute_stiffness_bound, dim=m.count,
-                  inputs=[m.d, m.d_sum, m.mass, m.fixed, m.rev_base, m.rev_degree,
+                  inputs=[m.d, m.d_sum, m.hd, m.hd_sum, m.ho, m.ho_sum, m.mass, m.fixed,
+                          m.rev_base, m.rev_degree,
                           m.edge_stride, m.rev_edge, m.slot_owner, spread, m.elastic_volume],
                   outputs=[bound], device=m.device)
         return float(bound.numpy().max())

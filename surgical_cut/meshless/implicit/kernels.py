@@ -11,7 +11,7 @@ import warp as wp
 
 from ..contact import compute_capsule_normal, compute_speed_clamp, compute_tool_contact
 from ..control import ToolCapsule
-from ..elasticity import compute_cofactor
+from ..elasticity import compute_cell_change, compute_cofactor
 from ..launch import accumulate_in_block
 from ..mls_kernels import compute_displacement_gradient
 
@@ -59,6 +59,8 @@ def apply_phyxel_stiffness(rest: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.v
                            base: wp.array(dtype=wp.int32), degree: wp.array(dtype=wp.int32),
                            stride: int, neighbours: wp.array(dtype=wp.int32),
                            d: wp.array(dtype=wp.vec3), d_sum: wp.array(dtype=wp.vec3),
+                           hd: wp.array(dtype=wp.vec3), hd_sum: wp.array(dtype=wp.vec3),
+                           ho: wp.array(dtype=wp.vec3), ho_sum: wp.array(dtype=wp.vec3),
                            c: wp.array(dtype=float), c_moment: wp.array(dtype=wp.mat33),
                            c_sum: wp.array(dtype=wp.vec3), volume: wp.array(dtype=float),
                            lam_stvk: float, mu: float, kv: float, ks: float,
@@ -67,18 +69,25 @@ def apply_phyxel_stiffness(rest: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.v
                            cofactor: wp.array(dtype=wp.mat33),
                            own_force: wp.array(dtype=wp.vec3),
                            stress_change: wp.array(dtype=wp.mat33),
-                           gradient_change: wp.array(dtype=wp.mat33)):
+                           gradient_change: wp.array(dtype=wp.mat33),
+                           cell_change_d: wp.array(dtype=wp.mat33),
+                           cell_change_o: wp.array(dtype=wp.mat33)):
     """The force change [N] of a displacement change ``p`` [m] (df = -K p): each phyxel's
-    own term, and the two matrices its pair terms are made of (``compute_gathered_stiffness``
+    own term, and the matrices its pair terms are made of (``compute_gathered_stiffness``
     makes them where they are received, so that no per-pair array is written): the formulas
     of ``compute_phyxel_forces`` with each quantity replaced by its derivative along p, with
     the frozen tangents of ``compute_phyxel_tangents``:
     dD = sum_j (p_j - p_i) d_ij^T, dE = sym(F^T dD), dP = dD S+ + F ((lam - kv) tr dE I +
-    2 mu dE) + kv (cof F : dD) cof F; the stabilisation term is quadratic, its derivative
-    exact. ``stress_change`` [N m] is vol_i (dP - dG), ``gradient_change`` [-] dD."""
+    2 mu dE) + kv (cof F : dD) cof F; the cell term's Gauss-Newton change with F frozen
+    (``compute_cell_change``); the stabilisation term (a linear fit's row) is quadratic, its
+    derivative exact. ``stress_change`` [N m] is vol_i (dP - dG), ``gradient_change`` [-] dD,
+    ``cell_change_d``, ``cell_change_o`` [N m] vol_i dR_d, vol_i dR_o."""
     i = wp.tid()
     pi = p[i]
+    stabilised = wp.trace(c_moment[i]) > 0.0  # a linear fit's row (``compute_mls_matrices``)
     grad = wp.mat33(0.0)
+    gd = wp.mat33(0.0)
+    go = wp.mat33(0.0)
     moment = wp.mat33(0.0)
     moved = wp.vec3(0.0)
     for slot in range(degree[i]):
@@ -86,18 +95,30 @@ def apply_phyxel_stiffness(rest: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.v
         nb = neighbours[k]
         dp = p[nb] - pi
         grad += wp.outer(dp, d[k])
-        moment += c[k] * wp.outer(dp, rest[nb] - rest[i])
-        moved += c[k] * dp
+        gd += wp.outer(dp, hd[k])
+        go += wp.outer(dp, ho[k])
+        if stabilised:
+            moment += c[k] * wp.outer(dp, rest[nb] - rest[i])
+            moved += c[k] * dp
     f = deformation[i]
     cof = cofactor[i]
     de = 0.5 * (wp.transpose(f) * grad + wp.transpose(grad) * f)
     ds = (lam_stvk * wp.trace(de)) * wp.identity(n=3, dtype=float) + (2.0 * mu) * de
-    sv = volume[i] * (grad * stress[i] + f * ds + (kv * wp.ddot(cof, grad)) * cof)
-    ksv = ks * volume[i]
-    sv -= ksv * (moment - grad * c_moment[i])
-    own_force[i] = sv * d_sum[i] + ksv * (moved - grad * c_sum[i])
+    vol = volume[i]
+    sv = vol * (grad * stress[i] + f * ds + (kv * wp.ddot(cof, grad)) * cof)
+    rd, ro = compute_cell_change(f, gd, go, lam_stvk + kv, mu)
+    rd *= vol
+    ro *= vol
+    own = rd * hd_sum[i] + ro * ho_sum[i]
+    if stabilised:
+        ksv = ks * vol
+        sv -= ksv * (moment - grad * c_moment[i])
+        own += ksv * (moved - grad * c_sum[i])
+    own_force[i] = sv * d_sum[i] + own
     stress_change[i] = sv
     gradient_change[i] = grad
+    cell_change_d[i] = rd
+    cell_change_o[i] = ro
 
 
 @wp.func
@@ -105,13 +126,21 @@ def compute_received_stiffness(s: int, pj: wp.vec3, xj: wp.vec3, rest: wp.array(
                                p: wp.array(dtype=wp.vec3), volume: wp.array(dtype=float),
                                ks: float, stress_change: wp.array(dtype=wp.mat33),
                                gradient_change: wp.array(dtype=wp.mat33),
+                               cell_change_d: wp.array(dtype=wp.mat33),
+                               cell_change_o: wp.array(dtype=wp.mat33),
                                rev_owner: wp.array(dtype=wp.int32),
-                               rev_d: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float)):
+                               rev_d: wp.array(dtype=wp.vec3), rev_hd: wp.array(dtype=wp.vec3),
+                               rev_ho: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float)):
     """The pair term [N] of reverse-row slot ``s`` (row i listing j): vol_i (dP - dG)_i d_ij
-    + vol_i ks c_ij (p_j - p_i - dD_i x_ij)."""
+    + vol_i (dR_d hd_ij + dR_o ho_ij) + vol_i ks c_ij (p_j - p_i - dD_i x_ij), the last
+    where c_ij is not 0 (a stabilised row)."""
     i = rev_owner[s]
-    e = pj - p[i] - gradient_change[i] * (xj - rest[i])
-    return stress_change[i] * rev_d[s] + (ks * volume[i] * rev_c[s]) * e
+    force = stress_change[i] * rev_d[s] + cell_change_d[i] * rev_hd[s] + \
+        cell_change_o[i] * rev_ho[s]
+    cs = rev_c[s]
+    if cs != 0.0:  # a stabilised row
+        force += (ks * volume[i] * cs) * (pj - p[i] - gradient_change[i] * (xj - rest[i]))
+    return force
 
 
 @wp.func
@@ -120,10 +149,13 @@ def compute_gathered_stiffness(j: int, lane: int, lanes: int, rest: wp.array(dty
                                ks: float, own_force: wp.array(dtype=wp.vec3),
                                stress_change: wp.array(dtype=wp.mat33),
                                gradient_change: wp.array(dtype=wp.mat33),
+                               cell_change_d: wp.array(dtype=wp.mat33),
+                               cell_change_o: wp.array(dtype=wp.mat33),
                                rev_base: wp.array(dtype=wp.int32),
                                rev_degree: wp.array(dtype=wp.int32), stride: int,
                                rev_owner: wp.array(dtype=wp.int32),
-                               rev_d: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float)):
+                               rev_d: wp.array(dtype=wp.vec3), rev_hd: wp.array(dtype=wp.vec3),
+                               rev_ho: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float)):
     """Phyxel j's force change [N] (-K p)_j from ``apply_phyxel_stiffness``, or the part of
     it that ``lane`` of ``lanes`` makes: its own term (lane 0) less the pair term of every
     ``lanes``-th row listing it from the ``lane``-th (``compute_received_stiffness``), made
@@ -141,13 +173,16 @@ def compute_gathered_stiffness(j: int, lane: int, lanes: int, rest: wp.array(dty
     step = lanes * stride
     for _ in range(n // 2):
         force -= compute_received_stiffness(s, pj, xj, rest, p, volume, ks, stress_change,
-                                            gradient_change, rev_owner, rev_d, rev_c) + \
+                                            gradient_change, cell_change_d, cell_change_o,
+                                            rev_owner, rev_d, rev_hd, rev_ho, rev_c) + \
             compute_received_stiffness(s + step, pj, xj, rest, p, volume, ks, stress_change,
-                                       gradient_change, rev_owner, rev_d, rev_c)
+                                       gradient_change, cell_change_d, cell_change_o,
+                                       rev_owner, rev_d, rev_hd, rev_ho, rev_c)
         s += 2 * step
     if n % 2 == 1:
         force -= compute_received_stiffness(s, pj, xj, rest, p, volume, ks, stress_change,
-                                            gradient_change, rev_owner, rev_d, rev_c)
+                                            gradient_change, cell_change_d, cell_change_o,
+                                            rev_owner, rev_d, rev_hd, rev_ho, rev_c)
     return force
 
 
@@ -180,9 +215,12 @@ def apply_implicit_matrix(x: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.ve
                           own_force: wp.array(dtype=wp.vec3),
                           stress_change: wp.array(dtype=wp.mat33),
                           gradient_change: wp.array(dtype=wp.mat33),
+                          cell_change_d: wp.array(dtype=wp.mat33),
+                          cell_change_o: wp.array(dtype=wp.mat33),
                           rev_base: wp.array(dtype=wp.int32),
                           rev_degree: wp.array(dtype=wp.int32), stride: int,
                           rev_owner: wp.array(dtype=wp.int32), rev_d: wp.array(dtype=wp.vec3),
+                          rev_hd: wp.array(dtype=wp.vec3), rev_ho: wp.array(dtype=wp.vec3),
                           rev_c: wp.array(dtype=float), mass_scale: float, dt2: float,
                           count: int, padded: int, lanes: int, dot_slot: int,
                           z: wp.array(dtype=wp.vec3), scalars: wp.array(dtype=wp.float64)):
@@ -207,8 +245,8 @@ def apply_implicit_matrix(x: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.ve
                 zj = (mass_scale * mass[j]) * x[j]
             zj -= dt2 * compute_gathered_stiffness(
                 j, lane, lanes, rest, x, volume, ks, own_force,
-                stress_change, gradient_change, rev_base, rev_degree, stride, rev_owner,
-                rev_d, rev_c)
+                stress_change, gradient_change, cell_change_d, cell_change_o, rev_base,
+                rev_degree, stride, rev_owner, rev_d, rev_hd, rev_ho, rev_c)
         z[t] = zj
         part = wp.float64(wp.dot(x[j], zj))
     if dot_slot >= 0:
@@ -231,16 +269,19 @@ def compute_implicit_rhs(v: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec
                          pair_force: wp.array(dtype=wp.vec3), own_kv: wp.array(dtype=wp.vec3),
                          stress_kv: wp.array(dtype=wp.mat33),
                          gradient_kv: wp.array(dtype=wp.mat33),
+                         cell_kv_d: wp.array(dtype=wp.mat33),
+                         cell_kv_o: wp.array(dtype=wp.mat33),
                          rev_base: wp.array(dtype=wp.int32),
                          rev_degree: wp.array(dtype=wp.int32), stride: int,
                          rev_edge: wp.array(dtype=wp.int32),
                          rev_owner: wp.array(dtype=wp.int32), rev_d: wp.array(dtype=wp.vec3),
+                         rev_hd: wp.array(dtype=wp.vec3), rev_ho: wp.array(dtype=wp.vec3),
                          rev_c: wp.array(dtype=float), gravity: wp.vec3, damping: float,
                          dt: float, rhs: wp.array(dtype=wp.vec3)):
     """b = dt (f + M g - c M v) - dt^2 K v [N s]: backward Euler's
     (M (1 + c dt) + dt^2 K) dv = b linearised at the step's start (``own_kv``,
-    ``stress_kv``, ``gradient_kv``: ``apply_phyxel_stiffness`` of v); 0 for fixed
-    phyxels."""
+    ``stress_kv``, ``gradient_kv``, ``cell_kv_d``, ``cell_kv_o``: ``apply_phyxel_stiffness``
+    of v); 0 for fixed phyxels."""
     j = wp.tid()
     if fixed[j] != 0:
         rhs[j] = wp.vec3(0.0)
@@ -248,8 +289,8 @@ def compute_implicit_rhs(v: wp.array(dtype=wp.vec3), rest: wp.array(dtype=wp.vec
     m = mass[j]
     f = compute_gathered_force(j, own_force, pair_force, rev_base, rev_degree, stride, rev_edge)
     kv = compute_gathered_stiffness(j, 0, 1, rest, v, volume, ks, own_kv, stress_kv,
-                                    gradient_kv, rev_base, rev_degree, stride, rev_owner,
-                                    rev_d, rev_c)
+                                    gradient_kv, cell_kv_d, cell_kv_o, rev_base, rev_degree,
+                                    stride, rev_owner, rev_d, rev_hd, rev_ho, rev_c)
     rhs[j] = dt * (f + m * gravity - (damping * m) * v[j]) + (dt * dt) * kv
 
 
@@ -268,18 +309,34 @@ def compute_block_stiffness(g: wp.vec3, f: wp.mat33, stress: wp.mat33, cofactor:
         kv * wp.outer(q, q)
 
 
+@wp.func
+def compute_cell_block(hd: wp.vec3, ho: wp.vec3, f: wp.mat33, lam: float, mu: float):
+    """The 3 x 3 stiffness [Pa / m^2] (times the row's volume: [N/m]) that a row's cell term
+    gives the phyxel whose coefficients in its G_d, G_o are ``hd``, ``ho`` [1/m], with F
+    frozen (``compute_cell_change``): its coefficients in the three dF_b are the rows g_b of
+    the symmetric H = [[hd.x, ho.x, ho.z], [ho.x, hd.y, ho.y], [ho.z, ho.y, hd.z]], each
+    giving mu |g_b|^2 F F^T + (lam + mu) (F g_b)(F g_b)^T (``compute_block_stiffness``
+    without stress or volume term); summed, mu |H|^2 F F^T + (lam + mu) (F H)(F H)^T."""
+    h = wp.mat33(hd[0], ho[0], ho[2], ho[0], hd[1], ho[1], ho[2], ho[1], hd[2])
+    fh = f * h
+    return (mu * wp.ddot(h, h)) * (f * wp.transpose(f)) + (lam + mu) * (fh * wp.transpose(fh))
+
+
 @wp.kernel
 def compute_implicit_block_inverse(rest: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float),
                                    fixed: wp.array(dtype=wp.int32),
                                    base: wp.array(dtype=wp.int32),
                                    degree: wp.array(dtype=wp.int32), stride: int,
                                    c: wp.array(dtype=float), d_sum: wp.array(dtype=wp.vec3),
+                                   hd_sum: wp.array(dtype=wp.vec3),
+                                   ho_sum: wp.array(dtype=wp.vec3),
                                    c_moment: wp.array(dtype=wp.mat33),
                                    c_sum: wp.array(dtype=wp.vec3),
                                    rev_base: wp.array(dtype=wp.int32),
                                    rev_degree: wp.array(dtype=wp.int32),
                                    rev_owner: wp.array(dtype=wp.int32),
-                                   rev_d: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float),
+                                   rev_d: wp.array(dtype=wp.vec3), rev_hd: wp.array(dtype=wp.vec3),
+                                   rev_ho: wp.array(dtype=wp.vec3), rev_c: wp.array(dtype=float),
                                    volume: wp.array(dtype=float), lam_stvk: float, mu: float,
                                    kv: float, ks: float, deformation: wp.array(dtype=wp.mat33),
                                    stress: wp.array(dtype=wp.mat33),
@@ -288,7 +345,8 @@ def compute_implicit_block_inverse(rest: wp.array(dtype=wp.vec3), mass: wp.array
     """Block-Jacobi preconditioner of the implicit matrix: the inverse [1/kg] of
     A_jj = mass_scale m_j I + dt2 K_jj, K_jj the exact 3 x 3 diagonal block of the
     stiffness ``apply_phyxel_stiffness`` applies [N/m]: phyxel j's own row (its coefficient
-    -d_sum) and every row listing it (``compute_block_stiffness``), and the stabilisation's
+    -d_sum) and every row listing it (``compute_block_stiffness``, and the cell term's
+    ``compute_cell_block``), and the stabilisation's
     ks vol_i sum_k c_ik (dp_k - dD_i x_ik)^2 of a unit dp_j (isotropic); identity for fixed
     phyxels. (Exact blocks, not an isotropic estimate such as modulus sum vol |d|^2: on a
     cutting system such an estimate is off A's diagonal by up to several times its
@@ -302,16 +360,19 @@ def compute_implicit_block_inverse(rest: wp.array(dtype=wp.vec3), mass: wp.array
     total = float(0.0)
     for slot in range(degree[j]):
         total += c[base[j] + slot * stride]
-    k = volume[j] * compute_block_stiffness(g, deformation[j], stress[j], cofactor[j],
-                                            lam_stvk, mu, kv)
+    lam = lam_stvk + kv
+    k = volume[j] * (compute_block_stiffness(g, deformation[j], stress[j], cofactor[j],
+                                             lam_stvk, mu, kv)
+                     + compute_cell_block(-hd_sum[j], -ho_sum[j], deformation[j], lam, mu))
     held = volume[j] * (total - 2.0 * wp.dot(g, c_sum[j]) + wp.dot(g, c_moment[j] * g))
     xj = rest[j]
     for slot in range(rev_degree[j]):
         s = rev_base[j] + slot * stride
         i = rev_owner[s]
         g = rev_d[s]
-        k += volume[i] * compute_block_stiffness(g, deformation[i], stress[i], cofactor[i],
-                                                 lam_stvk, mu, kv)
+        k += volume[i] * (compute_block_stiffness(g, deformation[i], stress[i], cofactor[i],
+                                                  lam_stvk, mu, kv)
+                          + compute_cell_block(rev_hd[s], rev_ho[s], deformation[i], lam, mu))
         held += volume[i] * (rev_c[s] * (1.0 - 2.0 * wp.dot(g, xj - rest[i]))
                              + wp.dot(g, c_moment[i] * g))
     a = (mass_scale * mass[j] + dt2 * ks * held) * wp.identity(n=3, dtype=float) + dt2 * k

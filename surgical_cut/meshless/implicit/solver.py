@@ -141,6 +141,8 @@ class ImplicitSolver(SolverBase):
         self._own_dk = wp.zeros(n, dtype=wp.vec3, device=d)
         self._stress_dk = wp.zeros(n, dtype=wp.mat33, device=d)
         self._gradient_dk = wp.zeros(n, dtype=wp.mat33, device=d)
+        self._cell_d_dk = wp.zeros(n, dtype=wp.mat33, device=d)
+        self._cell_o_dk = wp.zeros(n, dtype=wp.mat33, device=d)
         self._ap = wp.zeros(self.lanes * self._padded, dtype=wp.vec3, device=d)  # in lanes
         self._product = self._ap if self.lanes == 1 else wp.zeros(n, dtype=wp.vec3, device=d)
         self._cg = ConjugateGradients(model.count, d, self.lanes, self._padded)
@@ -195,14 +197,15 @@ class ImplicitSolver(SolverBase):
         wp.launch(compute_implicit_rhs, dim=m.count,
                   inputs=[state_in.v, m.rest, m.mass, m.fixed, m.elastic_volume, m.ks,
                           self.own_force, self.pair_force, self._own_dk, self._stress_dk,
-                          self._gradient_dk, m.rev_base, m.rev_degree, m.edge_stride,
-                          m.rev_edge, m.rev_owner, m.rev_d, m.rev_c, self.gravity,
-                          self.damping, dt],
+                          self._gradient_dk, self._cell_d_dk, self._cell_o_dk, m.rev_base,
+                          m.rev_degree, m.edge_stride, m.rev_edge, m.rev_owner, m.rev_d,
+                          m.rev_hd, m.rev_ho, m.rev_c, self.gravity, self.damping, dt],
                   outputs=[cg.rhs], device=d)
         wp.launch(compute_implicit_block_inverse, dim=m.count,
                   inputs=[m.rest, m.mass, m.fixed, m.edge_base, m.degree, m.edge_stride, m.c,
-                          m.d_sum, m.c_moment, m.c_sum, m.rev_base, m.rev_degree, m.rev_owner,
-                          m.rev_d, m.rev_c, m.elastic_volume, m.lam_stvk, m.mu, m.kv, m.ks,
+                          m.d_sum, m.hd_sum, m.ho_sum, m.c_moment, m.c_sum, m.rev_base,
+                          m.rev_degree, m.rev_owner, m.rev_d, m.rev_hd, m.rev_ho, m.rev_c,
+                          m.elastic_volume, m.lam_stvk, m.mu, m.kv, m.ks,
                           self._deformation, self._stress, self._cofactor,
                           1.0 + self.damping * dt, dt * dt],
                   outputs=[cg.inverse], device=d)
@@ -383,13 +386,16 @@ class ImplicitSolver(SolverBase):
 
     def _stiffness(self, p: wp.array) -> None:
         """-K p as each phyxel's own term and the matrices of its pair terms
-        (``apply_phyxel_stiffness``) into ``_own_dk``, ``_stress_dk``, ``_gradient_dk``."""
+        (``apply_phyxel_stiffness``) into ``_own_dk``, ``_stress_dk``, ``_gradient_dk``,
+        ``_cell_d_dk``, ``_cell_o_dk``."""
         m = self.model
         wp.launch(apply_phyxel_stiffness, dim=m.count,
                   inputs=[m.rest, p, m.edge_base, m.degree, m.edge_stride, m.neighbours, m.d,
-                          m.d_sum, m.c, m.c_moment, m.c_sum, m.elastic_volume, m.lam_stvk,
-                          m.mu, m.kv, m.ks, self._deformation, self._stress, self._cofactor],
-                  outputs=[self._own_dk, self._stress_dk, self._gradient_dk], device=m.device)
+                          m.d_sum, m.hd, m.hd_sum, m.ho, m.ho_sum, m.c, m.c_moment, m.c_sum,
+                          m.elastic_volume, m.lam_stvk, m.mu, m.kv, m.ks, self._deformation,
+                          self._stress, self._cofactor],
+                  outputs=[self._own_dk, self._stress_dk, self._gradient_dk, self._cell_d_dk,
+                           self._cell_o_dk], device=m.device)
 
     def _solve(self) -> None:
         """CG for the system the step set up (``ConjugateGradients.solve``), with the coarse
@@ -416,8 +422,9 @@ class ImplicitSolver(SolverBase):
         m = self.model
         launch_over_blocks(apply_implicit_matrix, self.lanes * self._padded,
                            [x, m.rest, m.mass, m.fixed, m.elastic_volume, m.ks, self._own_dk,
-                            self._stress_dk, self._gradient_dk, m.rev_base, m.rev_degree,
-                            m.edge_stride, m.rev_owner, m.rev_d, m.rev_c, mass_scale, dt2,
+                            self._stress_dk, self._gradient_dk, self._cell_d_dk,
+                            self._cell_o_dk, m.rev_base, m.rev_degree, m.edge_stride,
+                            m.rev_owner, m.rev_d, m.rev_hd, m.rev_ho, m.rev_c, mass_scale, dt2,
                             m.count, self._padded, self.lanes, dot_slot],
                            [out, self._cg.scalars], m.device)
 
