@@ -743,17 +743,19 @@ def test_without_a_tool_the_model_is_empty():
     assert empty()
 
 
-def _drawn_back(by):
+def _drawn_back(by, frame_dt=0.017):
     """Pressed 3 mm for 10 frames of 17 ms (two 8.5 ms implicit steps each: a 17-tick frame
-    at 1 kHz), then drawn back ``by`` [m] in one frame; returns the simulation and that
-    frame's stats."""
+    at 1 kHz), then drawn back ``by`` [m] in one frame of ``frame_dt`` [s] (poses at 960 Hz
+    all through it; its steps see the tool blended from the frame's start to its end);
+    returns the simulation and that frame's stats."""
     sim = Simulation(load_scene(clamped_coarse_scene()), device="cpu")
     _press(sim, to_z=0.007, frames=30, frame_dt=0.017)
     t = sim.time
-    for k in range(16):
+    poses = round(frame_dt * 960)
+    for k in range(poses):
         t += 1 / 960
-        sim.push_tool_pose(t, [0.005, 0.005, 0.007 + by * (k + 1) / 16], Q)
-    return sim, sim.step(0.017)
+        sim.push_tool_pose(t, [0.005, 0.005, 0.007 + by * (k + 1) / poses], Q)
+    return sim, sim.step(frame_dt)
 
 
 def test_a_pulling_frame_gets_no_contact():
@@ -764,8 +766,8 @@ def test_a_pulling_frame_gets_no_contact():
     sim, stats = _drawn_back(0.004)
     assert stats.solver.contacts > 0  # measured 2
     push, k = sim.body.contact_response()
-    assert k > 0.0 and push @ UP > 0.99  # measured 255 N/m, straight up
-    assert stats.solver.force @ push < 0.0  # measured -0.068 N
+    assert k > 0.0 and push @ UP > 0.99  # measured 243 N/m, straight up
+    assert stats.solver.force @ push < 0.0  # measured -0.015 N
     m = sim.local_model()
     assert not m.in_contact and m.stiffness == 0.0
     np.testing.assert_array_equal(m.force, stats.solver.force)  # the frame's force, kept
@@ -775,9 +777,12 @@ def test_a_pulling_frame_gets_no_contact():
 
 
 def test_a_frame_whose_last_step_held_nothing_gets_no_contact():
-    """Drawn back 5 mm in a frame: its first step held a phyxel, its last none."""
-    sim, stats = _drawn_back(0.005)
-    assert stats.solver.contacts > 0  # measured: 1 contact, f = (0, 0.004, -0.011) N
+    """Drawn back 7 mm in a 34 ms frame (three implicit steps): its first steps held a
+    phyxel, its last none. (A held phyxel follows the tool while it stays within the
+    contact's margin: in a 17 ms frame this block holds to the last step when drawn back
+    5.5 mm and lets go in the first at 5.6 mm.)"""
+    sim, stats = _drawn_back(0.007, frame_dt=0.034)
+    assert stats.solver.contacts > 0  # measured: 2 contacts, f = (0.006, -0.015, -0.039) N
     push, k = sim.body.contact_response()
     np.testing.assert_array_equal(push, np.zeros(3))
     assert k == 0.0 and not sim.local_model().in_contact
