@@ -28,13 +28,14 @@ from surgical_cut.scene import load_scene
 
 SUBSTEPS = 20
 # bytes per phyxel and per edge that one substep reads or writes once (see the kernels in
-# meshless/elasticity.py and meshless/explicit/kernels.py):
-# forces: rest, x, edge_base, degree, d_sum, c_moment, c_sum, volume in; own_force out; per
-# edge neighbours, d, c in, pair_force out. Integrate: x, v, mass, fixed, own_force, rev_base,
-# rev_degree in; x, v out; per edge rev_edge, pair_force in.
-BYTES_PER_PHYXEL = (12 + 12 + 4 + 4 + 12 + 36 + 12 + 4 + 12) + (12 + 12 + 4 + 4 + 12 + 4 + 4
-                                                               + 12 + 12)
-BYTES_PER_EDGE = (4 + 12 + 4 + 12) + (4 + 12)
+# meshless/elasticity.py and meshless/explicit/kernels.py), in a row of a quadratic fit (the
+# stabilisation's c and c_sum are read only in rows of linear fits):
+# forces: rest, x, edge_base, degree, d_sum, hd_sum, ho_sum, c_moment, volume in; own_force
+# out; per edge neighbours, d, hd, ho in, pair_force out. Integrate: x, v, mass, fixed,
+# own_force, rev_base, rev_degree in; x, v out; per edge rev_edge, pair_force in.
+BYTES_PER_PHYXEL = (12 + 12 + 4 + 4 + 12 + 12 + 12 + 36 + 4 + 12) + (12 + 12 + 4 + 4 + 12 + 4
+                                                                    + 4 + 12 + 12)
+BYTES_PER_EDGE = (4 + 12 + 12 + 12 + 12) + (4 + 12)
 
 
 def copy_bandwidth(device: str) -> float:
