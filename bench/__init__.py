@@ -4,7 +4,8 @@
 - ``speed``: frame time and its parts (cutting frames by stage, kernels, launches and
   read-backs, the meshless substep, the splitting cubes, encoders, end-to-end latency);
 - ``convergence``: CG iterations of the implicit solver's preconditioners;
-- ``accuracy``: against references (scikit-fem, manifold3d, Embree);
+- ``accuracy``: against references (scikit-fem, on TetGen meshes of cut shapes too,
+  manifold3d, Embree), and where the meshless cantilever's error comes from;
 - ``peers``: against another solver a user could pick (Newton);
 - ``robustness``: what must not break or lose anything: the pose decoders fuzzed, random
   blade paths in bulk, the recorder under load, a 10-minute soak;

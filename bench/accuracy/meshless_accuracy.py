@@ -8,9 +8,13 @@ bending frequency) for SETTLE_S of simulated time, after which the tip moves by 
 0.1 % per frame. The tip is read at the centre of the free end through eq. 5. The meshless
 body has the references' geometry at every resolution (a clamped slab of whole cells behind
 x = 0); the table gives the clamp plane and free length measured on its phyxel lattice.
+Each resolution runs under both integrators (explicit substeps, implicit backward-Euler
+steps), the explicit one only up to EXPLICIT_ACROSS on the CPU (at 20 across it needs some
+30,000 substeps of 52,000 phyxels).
 
-    .venv/bin/python -m bench meshless_accuracy [--device cuda:0]
-    # writes docs/results/meshless_accuracy-<device>.md
+    .venv/bin/python -m bench meshless_accuracy [--device cuda:0] [--across 4,5,8,10,20]
+        [--output meshless_accuracy-cpu.md]
+    # writes docs/results/meshless_accuracy-<device>.md (or --output)
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import time
 
 import warp as wp
 
-from bench.machine import Progress, describe, device_bench, write_doc
+from bench.machine import Progress, commit, describe, device_bench, write_doc
 from surgical_cut.cut_surface import NodeCoupling
 from surgical_cut.meshless import (Control, ImplicitSolver, Model, Solver, Substepper,
                                    sample_phyxels)
@@ -32,7 +36,10 @@ from surgical_cut.scene import load_scene
 SETTLE_S = 0.3
 #: [s] a frame of the dynamic relaxation (the static tip it settles to does not depend on it)
 FRAME_S = 0.01
-ACROSS = {"cpu": (4, 5, 6, 8), "cuda": (4, 6, 8, 10, 14, 20)}
+ACROSS = {"cpu": (4, 5, 8, 10, 20), "cuda": (4, 5, 8, 10, 14, 20)}
+#: the finest resolution the explicit integrator runs at, by device kind
+EXPLICIT_ACROSS = {"cpu": 10, "cuda": 20}
+INTEGRATORS = ("implicit", "explicit")
 FEM_CELLS = (2, 4, 6)  # cells across the height; the last is the reference
 
 
@@ -72,15 +79,25 @@ def tip_deflection(beam: Cantilever, across: int, device: str,
     return {"across": across, "spacing": spacing, "phyxels": model.count,
             "clamp_depth": beam.clamp_depth(spacing), "clamp_plane": clamp_plane,
             "free_length": free_length, "tip": last,
+            "integrator": integrator,
             "drift": abs(last - now) / abs(last), "substeps": substeps, "run_s": run,
             "substep_s": run / substeps, "build_s": build}
 
 
 def main() -> None:
-    args, kind = device_bench(argparse.ArgumentParser(description=__doc__.split("\n")[0]))
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--across", help="phyxels across the beam's height, comma separated "
+                        "(default: 4,5,8,10,20 on the CPU, 4,5,8,10,14,20 on a GPU)")
+    parser.add_argument("--output", help="the results file's name in docs/results/ "
+                        "(default: meshless_accuracy-<device kind>.md)")
+    args, kind = device_bench(parser)
+    across_list = ([int(a) for a in args.across.split(",")] if args.across else
+                   list(ACROSS[kind]))
+    runs = [(n, integrator) for n in across_list for integrator in INTEGRATORS
+            if integrator == "implicit" or n <= EXPLICIT_ACROSS[kind]]
     beam = Cantilever()
     fem = {}
-    progress = Progress(len(FEM_CELLS) + len(ACROSS[kind]))
+    progress = Progress(len(FEM_CELLS) + len(runs))
     for cells in FEM_CELLS:
         progress.step(f"scikit-fem, {cells} cells across")
         t0 = time.perf_counter()
@@ -89,22 +106,25 @@ def main() -> None:
     reference = fem[FEM_CELLS[-1]][0]
     beam_theory = euler_bernoulli_tip_deflection(beam)
     rows = []
-    for across in ACROSS[kind]:
-        progress.step(f"meshless, {across} phyxels across")
-        r = tip_deflection(beam, across, args.device)
+    for across, integrator in runs:
+        progress.step(f"meshless, {across} phyxels across, {integrator}")
+        r = tip_deflection(beam, across, args.device, integrator)
         r["error"] = r["tip"] / reference - 1
         rows.append(r)
-        progress.say(f"{across:>3} across ({r['phyxels']} phyxels): tip {r['tip'] * 1e3:.4f} "
-                     f"mm, {r['error']:+.1%} vs scikit-fem, {r['run_s']:.1f} s")
+        progress.say(f"{across:>3} across ({r['phyxels']} phyxels), {integrator}: tip "
+                     f"{r['tip'] * 1e3:.4f} mm, {r['error']:+.1%} vs scikit-fem, "
+                     f"{r['run_s']:.1f} s")
     progress.close()
 
-    finest = rows[-1]
-    goal = "met" if abs(finest["error"]) <= 0.05 else "missed"
+    command = " ".join(["python -m bench meshless_accuracy"]
+                       + ([f"--device {args.device}"] if kind == "cuda" else [])
+                       + ([f"--across {args.across}"] if args.across else [])
+                       + ([f"--output {args.output}"] if args.output else []))
     lines = [
         f"# Meshless elastic accuracy: cantilever ({kind})",
         "",
-        f"Machine: {describe()}; device `{args.device}`. Written by `python -m "
-        f"bench meshless_accuracy{' --device ' + args.device if kind == 'cuda' else ''}`.",
+        f"Machine: {describe()}; device `{args.device}`. Code: {commit()}. Written by "
+        f"`{command}`.",
         "",
         f"Beam {beam.length * 1e3:.0f} x {beam.width * 1e3:.0f} x {beam.height * 1e3:.0f} mm, "
         f"E = {beam.youngs_modulus / 1e6:g} MPa, nu = {beam.poisson_ratio}, "
@@ -129,23 +149,30 @@ def main() -> None:
               "last):",
               "",
               "| phyxels across | spacing mm | phyxels | clamp slab mm | clamp plane mm | "
-              "free length mm | tip mm | error | last-frame drift | substeps | substep ms | "
-              "run s |",
-              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "free length mm | integrator | tip mm | error | last-frame drift | steps | "
+              "step ms | run s |",
+              "|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['across']} | {r['spacing'] * 1e3:.3f} | {r['phyxels']:,} | "
                      f"{r['clamp_depth'] * 1e3:.3f} | "
                      f"{round(r['clamp_plane'] * 1e3, 3) + 0.0:.3f} | "
-                     f"{r['free_length'] * 1e3:.3f} | "
+                     f"{r['free_length'] * 1e3:.3f} | {r['integrator']} | "
                      f"{r['tip'] * 1e3:.4f} | {r['error']:+.1%} | {r['drift']:.1e} | "
                      f"{r['substeps']:,} | {r['substep_s'] * 1e3:.3f} | {r['run_s']:.1f} |")
+    skipped = [n for n in across_list if n > EXPLICIT_ACROSS[kind]]
+    if skipped:
+        lines += ["", f"Explicit not run at {', '.join(map(str, skipped))} across on this "
+                  f"device (above {EXPLICIT_ACROSS[kind]}: tens of thousands of substeps of "
+                  "the finest body)."]
+    finest = max(rows, key=lambda r: r["across"])
+    worst = max((r for r in rows if r["across"] == finest["across"]),
+                key=lambda r: abs(r["error"]))
+    goal = "met" if abs(worst["error"]) <= 0.05 else "missed"
     lines += ["", f"Goal (within 5 % of scikit-fem at the finest resolution here, "
-              f"{finest['across']} across): **{goal}** ({finest['error']:+.1%}).",
-              "The beam is too soft, by an error that falls about linearly with the spacing. "
-              "The gradients are exact for quadratic fields (tested), so the suspect is the "
-              "one-point (nodal) quadrature of the strain energy near the faces; not yet "
-              "pinned down."]
-    write_doc(f"meshless_accuracy-{kind}.md", lines)
+              f"{finest['across']} across, every integrator run): **{goal}** "
+              f"({worst['error']:+.1%}). Where the error comes from and what closed most of "
+              "it: docs/accuracy_mls.md."]
+    write_doc(args.output or f"meshless_accuracy-{kind}.md", lines)
 
 
 if __name__ == "__main__":
