@@ -153,19 +153,23 @@ def test_a_node_follows_only_the_phyxels_it_sees_past_a_cut():
 
 def test_a_coupling_update_takes_only_points_that_extend_its_own():
     """An update keeps the rows of the coupling's points and appends the new ones' (a cut
-    appends the grid nodes it needs): other keys are refused, new points need the BVH of
-    every cut so far to be hidden past, and with no new point the coupling is hidden by the
-    new cut in place."""
+    appends the grid nodes it needs), taken from a coupling that every cut so far hid, or
+    made fresh where none is given; other keys are refused, and with no new point the
+    coupling is hidden by the new cut in place."""
     from surgical_cut.occlusion import cut_mesh
 
     model = block(jitter=0.0)
     plane = cut_mesh(plane_triangles([0.0011, 0.0, 0.0], [1.0, 0.0, 0.0], 0.05), "cpu")
     points = np.array([[0.0005, 0.0, 0.0], [0.02, 0.0, 0.0], [-0.01, 0.0, 0.0]])
     coupling = NodeCoupling(model, points[:2], plane, np.array([5, 9]))
-    grown = coupling.update(np.array([5, 9, 2]), points, plane, plane)
     want = NodeCoupling(model, points, plane, np.array([5, 9, 2]))
-    for name in ("offsets", "phyxels", "weights"):
+    reached = NodeCoupling(model, points[::-1], plane, np.array([2, 9, 5]))
+    grown = coupling.update(np.array([5, 9, 2]), points, reached, plane)
+    for name in ("points", "offsets", "phyxels", "raw", "weights"):
         np.testing.assert_array_equal(getattr(grown, name).numpy(), getattr(want, name).numpy())
+    assert grown.blind == want.blind
+    fresh = coupling.update(np.array([5, 9, 2]), points, None, plane)
+    np.testing.assert_array_equal(fresh.weights.numpy(), want.weights.numpy())
     open_coupling = NodeCoupling(model, points[:2], None, np.array([5, 9]))
     same = open_coupling.update(np.array([5, 9]), points[:2], None, plane)
     assert same is open_coupling  # no new point: hidden in place
@@ -173,8 +177,23 @@ def test_a_coupling_update_takes_only_points_that_extend_its_own():
                                   NodeCoupling(model, points[:2], plane).weights.numpy())
     with pytest.raises(ValueError, match="begin with"):
         coupling.update(np.array([9, 5]), points[:2], plane, plane)
-    with pytest.raises(ValueError, match="every cut"):
-        coupling.update(np.array([5, 9, 2]), points, None, plane)
+    with pytest.raises(ValueError, match="does not have"):
+        coupling.update(np.array([5, 9, 7]), points, reached, plane)
+
+
+def test_rows_taken_from_a_coupling_are_its_rows_in_the_order_asked():
+    from surgical_cut.occlusion import cut_mesh
+
+    model = block(jitter=0.0)
+    plane = cut_mesh(plane_triangles([0.0011, 0.0, 0.0], [1.0, 0.0, 0.0], 0.05), "cpu")
+    points = np.array([[0.0005, 0.0, 0.0], [0.02, 0.0, 0.0], [-0.01, 0.0, 0.0]])
+    whole = NodeCoupling(model, points, plane, np.array([5, 9, 2]))
+    taken = whole.rows(np.array([2, 5]))
+    want = NodeCoupling(model, points[[2, 0]], plane, np.array([2, 5]))
+    for name in ("points", "offsets", "phyxels", "raw", "weights"):
+        np.testing.assert_array_equal(getattr(taken, name).numpy(), getattr(want, name).numpy())
+    assert (taken.weights.numpy() == 0).any() and taken.count == 2
+    assert whole.rows(np.zeros(0, np.int64)).count == 0
 
 
 @pytest.mark.parametrize("samples", [0, 33])

@@ -304,32 +304,82 @@ def test_circle_cuts_out_a_cylinder_that_falls_free(either_sim):
     assert sim.body.pieces.stats.pieces >= 2
 
 
-def test_the_surface_coupling_updated_cut_by_cut_equals_one_built_at_once(sim):
-    from surgical_cut.cut_surface import NodeCoupling
-    from surgical_cut.trajectories import make_trajectory
-
-    sim.reset()
-    traj = make_trajectory("incision", sim.scene.bounds, speed=0.05)
-    t, updates = 0.0, 0
-    while t < 0.6 * traj.duration:
+def _drive(sim, traj, start_s, end_s):
+    """Feeds ``traj``'s poses at 1 kHz and steps 60 Hz frames from ``start_s`` to
+    ``end_s`` [s]."""
+    t = start_s
+    while t < end_s:
         for s in np.arange(t, t + 1 / 60, 1 / 1000):
             p, q = traj.pose(s)
             sim.push_tool_pose(s, p[0], q[0])
-        before = sim.cut_surface.coupling
         sim.step(1 / 60)
-        updates += before is not None and sim.cut_surface.coupling is not before
         t += 1 / 60
-    assert updates > 5 and sim.cut_surface.cut_count > 5
-    got = sim.cut_surface.coupling
-    cubes = sim.cut_surface.cubes
-    want = NodeCoupling(sim.body.model, cubes.node_positions(), sim.cut_surface.all_cuts(),
-                        cubes.node_keys())
-    assert np.array_equal(got.keys, want.keys)
-    assert np.array_equal(got.offsets.numpy(), want.offsets.numpy())
-    assert np.array_equal(got.phyxels.numpy(), want.phyxels.numpy())
-    assert np.array_equal(got.weights.numpy(), want.weights.numpy())
+
+
+@pytest.mark.parametrize("session", ["slow incision", "fast back and forth"])
+def test_the_surface_coupling_updated_cut_by_cut_equals_one_built_at_once(sim, monkeypatch,
+                                                                          session):
+    """No cut is kept once its frame is done, and the nodes the surface takes on later (a
+    slow incision's, through the thin strips of its earlier frames; a blade going back
+    through its own cut) follow the phyxels exactly as a coupling built at once against
+    every cut triangle so far: the same pairs and weights, bit for bit, so the same
+    surface."""
+    from surgical_cut.cut_surface import NodeCoupling
+    from surgical_cut.occlusion import cut_mesh
+    from surgical_cut.trajectories import back_and_forth, make_trajectory
+
+    sim.reset()
+    surface = sim.cut_surface
+    taken, record = [], surface.record
+
+    def record_and_keep(triangles):  # the cut triangles as the coupling takes them
+        nudged, mesh = record(triangles)
+        taken.append(nudged.copy())
+        return nudged, mesh
+
+    monkeypatch.setattr(surface, "record", record_and_keep)
+    if session == "slow incision":
+        traj = make_trajectory("incision", sim.scene.bounds, speed=0.01)
+        _drive(sim, traj, 0.0, 0.35 * traj.duration)
+    else:
+        traj = make_trajectory("incision", sim.scene.bounds, speed=0.05)
+        _drive(sim, back_and_forth(traj, 2.2 * traj.duration), 0.0, 2.2 * traj.duration)
+    assert surface.cut_count == len(taken) > 20
+    got = surface.coupling
+    cubes = surface.cubes
+    want = NodeCoupling(sim.body.model, cubes.node_positions(),
+                        cut_mesh(np.concatenate(taken), sim.device), cubes.node_keys())
+    for name in ("points", "offsets", "phyxels", "raw", "weights"):
+        assert np.array_equal(getattr(got, name).numpy(), getattr(want, name).numpy()), name
     assert (got.weights.numpy() == 0).sum() > 100  # the cut hid pairs from nodes
     assert got.blind == want.blind and got.alone == want.alone
+    vertices = sim.surface()[0].copy()
+    u, grad = want.displacements(sim.body.solver, sim.body.state)
+    assert np.array_equal(cubes.deform(u, grad), vertices)
+
+
+def test_a_blade_sweeping_through_its_own_incision_keeps_no_more_rows(sim):
+    """What the surface keeps of the cuts is the rows of the grid nodes they reach and a
+    batch of triangles those have not taken yet: a blade going back and forth through an
+    incision reaches no new node after its first pass, and the batch stays bounded."""
+    from surgical_cut.cut_surface.surface import REACH_BATCH_TRIANGLES
+    from surgical_cut.trajectories import back_and_forth, make_trajectory
+
+    sim.reset()
+    traj = make_trajectory("incision", sim.scene.bounds, speed=0.05)
+    passes = back_and_forth(traj, 8 * traj.duration)
+    reached, cuts, kept = [], [], 0
+    for start, end in ((0, 2), (2, 4), (4, 6), (6, 8)):
+        t = start * traj.duration
+        while t < end * traj.duration:
+            _drive(sim, passes, t, t + 1 / 60)
+            kept = max(kept, sim.cut_surface.kept_triangles)
+            t += 1 / 60
+        reached.append(sim.cut_surface.reached_nodes)
+        cuts.append(sim.cut_surface.cut_count)
+    assert reached[0] > 0 and reached[1:] == reached[:1] * 3, reached
+    assert cuts[0] > 20 and all(b - a > 20 for a, b in zip(cuts, cuts[1:]))  # cut all along
+    assert 0 < kept <= 2 * REACH_BATCH_TRIANGLES
 
 
 def test_pieces_are_relabelled_only_in_frames_that_sever_a_bond(sim, monkeypatch):

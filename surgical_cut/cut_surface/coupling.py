@@ -8,14 +8,21 @@ import warp as wp
 from ..meshless.solver_base import SolverBase
 from ..meshless.mls import SUPPORT_MAX_SPACINGS, SUPPORT_SCALE, find_neighbourhoods
 from ..meshless.model import Model, State
-from .coupling_kernels import (compute_node_weights, hide_node_phyxels,
+from .coupling_kernels import (compute_node_weights, copy_node_rows, hide_node_phyxels,
                                interpolate_node_displacements)
 
-__all__ = ["NodeCoupling", "NODE_POINTS"]
+__all__ = ["NodeCoupling", "NODE_POINTS", "row_reach"]
 
 #: A node's kernel radius is SUPPORT_SCALE times the distance holding its NODE_POINTS nearest
 #: phyxels: grid nodes lie up to a cell outside the body, where the phyxels are one-sided.
 NODE_POINTS = 8
+
+
+def row_reach(model: Model) -> float:
+    """The farthest [m] a point's phyxels lie from it: its kernel radius is at most
+    ``SUPPORT_MAX_SPACINGS`` spacings (``find_neighbourhoods``' cap), so a cut triangle
+    farther than this from a point lies between it and none of its phyxels."""
+    return SUPPORT_MAX_SPACINGS * model.spacing
 
 
 class NodeCoupling:
@@ -89,36 +96,37 @@ class NodeCoupling:
         """Points that see no phyxel past the cuts (they keep them all, unhidden)."""
         return int(self._blind.numpy().sum())
 
-    def update(self, keys: np.ndarray, points: np.ndarray, cuts: wp.Mesh | None,
+    def update(self, keys: np.ndarray, points: np.ndarray, rows_from: "NodeCoupling | None",
                new_cuts: wp.Mesh) -> "NodeCoupling":
         """The coupling after a cut, equal to ``NodeCoupling(model, points, cuts, keys)``
-        at a fraction of its cost: the points begin with this coupling's (a cut appends the
-        nodes it needs, ``SplittingCubes.node_keys``), which keep their rows, hidden by
-        ``new_cuts`` (this cut's triangles) only, as a cut only ever hides more; each new
-        point gets a row of its own against ``cuts`` (all so far). The rows are joined on the
-        device. With no new point (most cutting frames) this coupling is hidden in place
-        and returned: nothing is allocated or copied.
+        with ``cuts`` every cut so far: the points begin with this coupling's (a cut appends
+        the nodes it needs, ``SplittingCubes.node_keys``), which keep their rows, hidden by
+        ``new_cuts`` (this cut's triangles) only, as a cut only ever hides more. Each new
+        point takes its row from ``rows_from``, a coupling whose rows every cut so far has
+        hidden (``rows``), or, where that is None, a row of its own that no earlier cut
+        reaches. The rows are joined on the device. With no new point (most cutting frames)
+        this coupling is hidden in place and returned: nothing is allocated or copied.
 
         Args:
             keys: (P,) int64, the points' names, this coupling's first; ``points`` [m]
-                (P, 3) their rest positions; ``cuts``, ``new_cuts``: BVHs of all cut
-                triangles and of the new (``cuts`` only new points need: None if none).
+                (P, 3) their rest positions; ``new_cuts``: BVH of this cut's triangles.
 
         Raises:
-            ValueError: ``keys`` does not begin with this coupling's keys, or new points
-                come without ``cuts``.
+            ValueError: ``keys`` does not begin with this coupling's keys, or ``rows_from``
+                lacks a new point.
         """
         keys = np.asarray(keys)
         n = self.count
         if len(keys) < n or not np.array_equal(keys[:n], self.keys):
             raise ValueError("the points of an update must begin with the coupling's own")
-        if len(keys) > n and cuts is None:
-            raise ValueError("new points need the BVH of every cut so far")
         if len(keys) == n:
             self._hide(new_cuts)
             return self
-        pts = np.asarray(points, np.float64).reshape(-1, 3)
-        fresh = NodeCoupling(self.model, pts[n:], cuts, keys[n:])
+        if rows_from is None:
+            pts = np.asarray(points, np.float64).reshape(-1, 3)
+            fresh = NodeCoupling(self.model, pts[n:], None, keys[n:])
+        else:
+            fresh = rows_from.rows(keys[n:])
         d = self.model.device
         pairs, fresh_pairs = int(self._host_offsets[-1]), int(fresh._host_offsets[-1])
         offsets = np.concatenate([self._host_offsets, fresh._host_offsets[1:] + pairs])
@@ -142,6 +150,41 @@ class NodeCoupling:
                          joined(self._blind, fresh._blind, n, fresh.count))
         merged._hide(new_cuts)
         return merged
+
+    def rows(self, keys: np.ndarray) -> "NodeCoupling":
+        """The rows of the points named ``keys`` (K,) int64, each one of this coupling's, as
+        a coupling of their own in that order: points, pairs, kernel weights, and the
+        weights and blind flags as the cuts so far left them (copied on the device).
+
+        Raises:
+            ValueError: a key that is not one of this coupling's.
+        """
+        keys = np.asarray(keys, np.int64)
+        order = np.argsort(self.keys, kind="stable")
+        at = order[np.minimum(np.searchsorted(self.keys, keys, sorter=order),
+                              max(len(order) - 1, 0))] if len(order) else order
+        if len(at) != len(keys) or not np.array_equal(self.keys[at], keys):
+            raise ValueError("rows asked for a point the coupling does not have")
+        host_offsets = np.zeros(len(keys) + 1, np.int32)
+        np.cumsum(np.diff(self._host_offsets)[at], out=host_offsets[1:])
+        d = self.model.device
+        size = max(int(host_offsets[-1]), 1)  # pair arrays hold one entry of padding
+        taken = [wp.zeros(len(keys), dtype=wp.vec3, device=d),
+                 wp.zeros(size, dtype=wp.int32, device=d), wp.zeros(size, dtype=float, device=d),
+                 wp.zeros(size, dtype=float, device=d),
+                 wp.zeros(len(keys), dtype=wp.int32, device=d)]
+        offsets = wp.array(host_offsets, dtype=wp.int32, device=d)
+        if len(keys):
+            wp.launch(copy_node_rows, dim=len(keys),
+                      inputs=[wp.array(at.astype(np.int32), dtype=wp.int32, device=d),
+                              self.points, self.offsets, self.phyxels, self.raw, self.weights,
+                              self._blind, offsets],
+                      outputs=taken, device=d)
+        points, phyxels, raw, weights, blind = taken
+        out = NodeCoupling.__new__(NodeCoupling)
+        out._set_rows(self.model, keys, points, offsets, host_offsets, phyxels, raw, weights,
+                      blind)
+        return out
 
     def displacements(self, solver: SolverBase, state: State) -> tuple[wp.array, wp.array]:
         """Displacements [m] (P,) vec3 and gradients [-] (P,) mat33 of the points (eq. 5),

@@ -45,24 +45,22 @@ def hide_node_phyxels(mesh: wp.uint64, points: wp.array(dtype=wp.vec3),
         lower = wp.min(lower, rest[phyxels[k]])
         upper = wp.max(upper, rest[phyxels[k]])
     near = box_touches_mesh(mesh, lower, upper)
+    # one ray per pair still seen: hidden as it is met; a point left seeing none gets its
+    # whole row back, as it was before any cut, below
     seen = int(0)
     for k in range(offsets[n], offsets[n + 1]):
         if weights[k] > 0.0:
-            if not near:
+            hidden = False
+            if near:  # nested: a kernel's ``and`` evaluates both sides
+                hidden = ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0)
+            if hidden:
+                weights[k] = 0.0
+            else:
                 seen += 1
-            elif not ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
-                seen += 1
-    if seen == 0:
-        if offsets[n + 1] > offsets[n]:
-            blind[n] = 1
-            for k in range(offsets[n], offsets[n + 1]):
-                weights[k] = raw[k]
-        return
-    if not near:
-        return
-    for k in range(offsets[n], offsets[n + 1]):
-        if weights[k] > 0.0 and ray_blocked(mesh, points[n], rest[phyxels[k]], 0.0):
-            weights[k] = 0.0
+    if seen == 0 and offsets[n + 1] > offsets[n]:
+        blind[n] = 1
+        for k in range(offsets[n], offsets[n + 1]):
+            weights[k] = raw[k]
 
 
 @wp.kernel
@@ -94,3 +92,24 @@ def interpolate_node_displacements(node_rest: wp.array(dtype=wp.vec3),
     else:
         node_u[n] = wp.vec3(0.0)
         node_grad[n] = wp.mat33(0.0)
+
+
+@wp.kernel
+def copy_node_rows(rows: wp.array(dtype=wp.int32), src_points: wp.array(dtype=wp.vec3),
+                   src_offsets: wp.array(dtype=wp.int32), src_phyxels: wp.array(dtype=wp.int32),
+                   src_raw: wp.array(dtype=float), src_weights: wp.array(dtype=float),
+                   src_blind: wp.array(dtype=wp.int32), dst_offsets: wp.array(dtype=wp.int32),
+                   dst_points: wp.array(dtype=wp.vec3), dst_phyxels: wp.array(dtype=wp.int32),
+                   dst_raw: wp.array(dtype=float), dst_weights: wp.array(dtype=float),
+                   dst_blind: wp.array(dtype=wp.int32)):
+    """Row ``rows[n]`` of a coupling copied to row n of another (its point, pairs, kernel
+    and visible weights, blind flag); ``dst_offsets`` hold the copied rows' lengths."""
+    n = wp.tid()
+    r = rows[n]
+    dst_points[n] = src_points[r]
+    dst_blind[n] = src_blind[r]
+    shift = dst_offsets[n] - src_offsets[r]
+    for k in range(src_offsets[r], src_offsets[r + 1]):
+        dst_phyxels[k + shift] = src_phyxels[k]
+        dst_raw[k + shift] = src_raw[k]
+        dst_weights[k + shift] = src_weights[k]

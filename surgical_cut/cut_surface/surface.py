@@ -1,5 +1,5 @@
-"""The tissue's cut surface: the splitting cubes, the node coupling that moves them with the
-body, and the history of every cut."""
+"""The tissue's cut surface: the splitting cubes, and the node coupling that moves them with
+the body, with the rows of every grid node a cut has reached."""
 
 from __future__ import annotations
 
@@ -11,9 +11,10 @@ from ..occlusion import cut_mesh
 from ..scene import MeshShape, Scene
 from ..shapes import shape_surface
 from ..splitting_cubes.body import CutStats, SplittingCubes
-from .coupling import NodeCoupling
+from .coupling import NodeCoupling, row_reach
 
-__all__ = ["CutSurface", "PRIMITIVE_REFINEMENT", "SURFACE_TOLERANCE", "OCCLUSION_NUDGE"]
+__all__ = ["CutSurface", "PRIMITIVE_REFINEMENT", "SURFACE_TOLERANCE", "OCCLUSION_NUDGE",
+           "REACH_BATCH_TRIANGLES"]
 
 #: Primitives are triangulated this much finer than the grid before they are inserted, so
 #: that the input polyhedron's own error stays well below the grid's.
@@ -23,6 +24,13 @@ PRIMITIVE_REFINEMENT = 4
 #: reported changed: a thousandth of a millimetre-scale grid cell; a body at rest after cuts
 #: keeps a float32 tremor of about 1e-7 m per frame that is not news.
 SURFACE_TOLERANCE = 2e-6
+
+#: The reached nodes take the cuts in batches of at most this many triangles (about 300 kB
+#: of them kept meanwhile), or at once when the surface needs a new node: a batch hides
+#: what its cuts one at a time would, and a blade sweeping back and forth through its own
+#: incision hides nothing new in the rows of the nodes near it, but casts their rays
+#: anew for every batch.
+REACH_BATCH_TRIANGLES = 4096
 
 #: Cut triangles meet the occlusion disks and the node coupling moved by this many phyxel
 #: spacings along the splitting cubes' perturbation (``SplittingCubes.nudge_direction``):
@@ -36,8 +44,12 @@ class CutSurface:
     with ``body`` (its only reader of the body).
 
     It owns the ``cubes`` (sparse grid, edge events, rest surface), the node ``coupling``
-    (each grid node follows the phyxels it sees past the cuts, eq. 5) and the cut history
-    (every cut triangle in rest space, nudged as the disks see it).
+    (each grid node follows the phyxels it sees past the cuts, eq. 5) and the rows of the
+    reached nodes: every grid node, surface node or not, within a row's reach
+    (``row_reach``) of a cut, hidden by every cut so far. A node the surface comes to need
+    takes its row from them, so a cut is kept only until they have taken it (a batch of at
+    most ``REACH_BATCH_TRIANGLES``): the memory grows with the tissue cut, not with the
+    cuts (a blade sweeping through its own incision again reaches no new node).
 
     Args:
         scene: a validated scene; its shape and grid cell make the cubes.
@@ -57,12 +69,15 @@ class CutSurface:
         self.reset()
 
     def reset(self) -> None:
-        """Back to the uncut surface, no cut in the history."""
+        """Back to the uncut surface, no node reached by a cut."""
         self.cubes.reset()
         self.coupling: NodeCoupling | None = None  # made when the surface first follows
-        self._cuts: list[np.ndarray] = []  # rest-space cut triangles (nudged), per cut
-        self._fresh: list[tuple[np.ndarray, wp.Mesh]] = []  # those the coupling has not seen
-        self._all_cuts: wp.Mesh | None = None  # BVH of every cut, built when asked
+        # every grid node within a row's reach of a cut, hidden by every cut so far
+        self._reached = NodeCoupling(self.body.model, np.zeros((0, 3)), None,
+                                     np.zeros(0, np.int64))
+        self._fresh: list[tuple[np.ndarray, wp.Mesh]] = []  # cuts the coupling has not seen
+        self._pending: list[np.ndarray] = []  # cut triangles the reached nodes have not seen
+        self._cut_count = 0
         self._reported: np.ndarray | None = None  # vertices last reported as changed
         self.changed = True  # the surface differs from what was last taken (``take_changed``)
 
@@ -76,14 +91,13 @@ class CutSurface:
         return triangles[inside]
 
     def record(self, triangles: np.ndarray) -> tuple[np.ndarray, wp.Mesh]:
-        """Adds rest-space cut triangles (K, 3, 3) [m] to the history, nudged along the
-        cubes' perturbation (``OCCLUSION_NUDGE`` phyxel spacings), and returns the nudged
-        triangles with their BVH: what the body's occlusion disks meet."""
+        """Takes rest-space cut triangles (K, 3, 3) [m] for the node coupling, nudged along
+        the cubes' perturbation (``OCCLUSION_NUDGE`` phyxel spacings), and returns the
+        nudged triangles with their BVH: what the body's occlusion disks meet."""
         nudged = triangles + OCCLUSION_NUDGE * self.body.spacing * self.cubes.nudge_direction
         mesh = cut_mesh(nudged, self.device)
-        self._cuts.append(nudged)
-        self._all_cuts = None
         self._fresh.append((nudged, mesh))
+        self._cut_count += 1
         return nudged, mesh
 
     def cut(self, triangles: np.ndarray) -> CutStats:
@@ -98,30 +112,64 @@ class CutSurface:
 
     @property
     def cut_count(self) -> int:
-        """Cuts in the history (a frame's sweep, or a ``Simulation.cut``, is one)."""
-        return len(self._cuts)
+        """Cuts taken since the reset (a frame's sweep, or a ``Simulation.cut``, is one)."""
+        return self._cut_count
 
-    def all_cuts(self) -> wp.Mesh | None:
-        """BVH (``wp.Mesh``) of every cut triangle so far, rest space, or None before any:
-        built when first asked after a cut (most cutting frames add no grid node and need
-        only their own triangles)."""
-        if self._all_cuts is None and self._cuts:
-            self._all_cuts = cut_mesh(np.concatenate(self._cuts), self.device)
-        return self._all_cuts
+    @property
+    def reached_nodes(self) -> int:
+        """Grid nodes within a row's reach of a cut, whose rows the surface keeps."""
+        return self._reached.count
+
+    @property
+    def kept_triangles(self) -> int:
+        """Cut triangles kept until the reached nodes take them (at most
+        ``REACH_BATCH_TRIANGLES`` and a frame's)."""
+        return sum(len(tri) for tri in self._pending)
 
     def _follow_cuts(self) -> None:
-        """The node coupling, made or brought past the cuts it has not seen."""
+        """The node coupling, made or brought past the cuts it has not seen; the reached
+        nodes take them when it needs new nodes' rows, or a batch is full."""
         keys = self.cubes.node_keys()
-        if self.coupling is None:
-            self.coupling = NodeCoupling(self.body.model, self.cubes.node_positions(),
-                                         self.all_cuts(), keys)
-        elif self._fresh:
-            grows = len(keys) > self.coupling.count  # new nodes see past every cut
-            self.coupling = self.coupling.update(
-                keys, self.cubes.node_positions(), self.all_cuts() if grows else None,
-                self._fresh[0][1] if len(self._fresh) == 1 else
-                cut_mesh(np.concatenate([tri for tri, _ in self._fresh]), self.device))
+        if self.coupling is not None and not self._fresh:
+            return
+        mesh = None
+        if self._fresh:
+            self._pending.extend(tri for tri, _ in self._fresh)
+            mesh = self._fresh[0][1] if len(self._fresh) == 1 else \
+                cut_mesh(np.concatenate([tri for tri, _ in self._fresh]), self.device)
+        if self.coupling is None:  # every cut since the reset is fresh
+            self.coupling = NodeCoupling(self.body.model, self.cubes.node_positions(), mesh,
+                                         keys)
+        else:
+            new = keys[self.coupling.count:]
+            if len(new):
+                self._reach(new, mesh if len(self._pending) == 1 else None)
+            self.coupling = self.coupling.update(keys, self.cubes.node_positions(),
+                                                 self._reached, mesh)
+        if self.kept_triangles > REACH_BATCH_TRIANGLES:
+            self._reach(keys[:0], None)
         self._fresh = []
+
+    def _reach(self, needed: np.ndarray, mesh: wp.Mesh | None) -> None:
+        """The reached nodes take the kept cut triangles (``mesh`` their BVH, or None): the
+        grid nodes within a row's reach of them (a cell more for round-off) and the nodes
+        the coupling is about to append (``needed``) join them, and all are hidden by the
+        triangles. A node that joins now was out of reach of every earlier cut: its row as
+        ``NodeCoupling`` makes it is its row hidden by all of them."""
+        triangles = np.concatenate(self._pending)
+        mesh = cut_mesh(triangles, self.device) if mesh is None else mesh
+        g = self.cubes.grid
+        reach = row_reach(self.body.model) + g.cell
+        lo = np.floor((triangles.min(axis=(0, 1)) - reach - g.origin) / g.cell)
+        hi = np.ceil((triangles.max(axis=(0, 1)) + reach - g.origin) / g.cell)
+        lo, hi = (np.clip(v.astype(np.int64), 0, g.dims - 1) for v in (lo, hi))
+        ranges = [np.arange(lo[a], hi[a] + 1) for a in range(3)]
+        near = g.key(np.stack(np.meshgrid(*ranges, indexing="ij"), -1).reshape(-1, 3))
+        candidates = np.union1d(near, needed)
+        joining = candidates[~np.isin(candidates, self._reached.keys)]
+        keys = np.concatenate([self._reached.keys, joining])
+        self._reached = self._reached.update(keys, g.position(keys), None, mesh)
+        self._pending = []
 
     # -- the motion --------------------------------------------------------------------------
 
