@@ -140,7 +140,8 @@ class SimulationStatus:
 class Simulation:
     """Cutting simulation of one scene on one Warp device: the frame's pipeline between its
     two owners, the elastic ``body`` (phyxels, solver, occlusion disks, pieces) and the
-    ``cut_surface`` (splitting cubes, node coupling, cut history). The simulation itself
+    ``cut_surface`` (splitting cubes, node coupling, the rows of the nodes cuts reached). The
+    simulation itself
     holds only what runs between them: the pose queue, the last tool pose, where the
     blade's sweep ended in rest space, the tool's contact control and the sleep count.
 
@@ -336,7 +337,7 @@ class Simulation:
             self.body.to_rest(tri.reshape(-1, 3)).reshape(-1, 3, 3))
 
     def _body_takes_cut(self, rest: np.ndarray, stats: FrameStats, timer: StageTimer) -> None:
-        """Rest-space cut triangles (K, 3, 3) [m] into the cut history, the body's disks
+        """Rest-space cut triangles (K, 3, 3) [m] into the node coupling's, the body's disks
         (the occlusion stage) and, when bonds changed, its refit and pieces (the model's)."""
         with timer("occlusion"):
             stats.occlusion = self.body.occlude(*self.cut_surface.record(rest))
