@@ -196,6 +196,23 @@ def test_rows_taken_from_a_coupling_are_its_rows_in_the_order_asked():
     assert whole.rows(np.zeros(0, np.int64)).count == 0
 
 
+def test_a_rows_phyxels_lie_within_its_radius():
+    """``row_radii`` is the radius of the row a coupling gives a point: how near a cut must
+    come to hide anything from it."""
+    from surgical_cut.cut_surface import NodeCoupling
+    from surgical_cut.cut_surface.coupling import row_radii, row_reach
+
+    model = block(jitter=0.3)
+    points = np.random.default_rng(3).uniform(-0.02, 0.02, (200, 3))
+    radii = row_radii(model, points)
+    coupling = NodeCoupling(model, points)
+    off, phyx, rest = coupling.offsets.numpy(), coupling.phyxels.numpy(), model.rest.numpy()
+    farthest = np.array([np.linalg.norm(rest[phyx[a:b]] - p, axis=1).max(initial=0.0)
+                         for p, a, b in zip(points, off[:-1], off[1:])])
+    assert (farthest < radii).all() and (radii <= row_reach(model) * (1 + 1e-6)).all()
+    assert (farthest > 0.8 * radii).mean() > 0.5  # the radius is the row's, not a bound
+
+
 @pytest.mark.parametrize("samples", [0, 33])
 def test_disks_refuse_a_sample_count_a_mask_row_cannot_hold(samples):
     with pytest.raises(ValueError, match="samples per side"):

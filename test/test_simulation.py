@@ -361,7 +361,8 @@ def test_the_surface_coupling_updated_cut_by_cut_equals_one_built_at_once(sim, m
 def test_a_blade_sweeping_through_its_own_incision_keeps_no_more_rows(sim):
     """What the surface keeps of the cuts is the rows of the grid nodes they reach and a
     batch of triangles those have not taken yet: a blade going back and forth through an
-    incision reaches no new node after its first pass, and the batch stays bounded."""
+    incision reaches no new node once they have taken its first pass (forth and back, in
+    the batch the second pass fills), and the batch stays bounded."""
     from surgical_cut.cut_surface.surface import REACH_BATCH_TRIANGLES
     from surgical_cut.trajectories import back_and_forth, make_trajectory
 
@@ -377,7 +378,7 @@ def test_a_blade_sweeping_through_its_own_incision_keeps_no_more_rows(sim):
             t += 1 / 60
         reached.append(sim.cut_surface.reached_nodes)
         cuts.append(sim.cut_surface.cut_count)
-    assert reached[0] > 0 and reached[1:] == reached[:1] * 3, reached
+    assert reached[0] > 0 and reached[2:] == reached[1:2] * 2, reached
     assert cuts[0] > 20 and all(b - a > 20 for a, b in zip(cuts, cuts[1:]))  # cut all along
     assert 0 < kept <= 2 * REACH_BATCH_TRIANGLES
 

@@ -7,11 +7,12 @@ import warp as wp
 
 from ..meshless.solver_base import SolverBase
 from ..meshless.mls import SUPPORT_MAX_SPACINGS, SUPPORT_SCALE, find_neighbourhoods
+from ..meshless.mls_kernels import compute_support_radii
 from ..meshless.model import Model, State
 from .coupling_kernels import (compute_node_weights, copy_node_rows, hide_node_phyxels,
                                interpolate_node_displacements)
 
-__all__ = ["NodeCoupling", "NODE_POINTS", "row_reach"]
+__all__ = ["NodeCoupling", "NODE_POINTS", "row_reach", "row_radii"]
 
 #: A node's kernel radius is SUPPORT_SCALE times the distance holding its NODE_POINTS nearest
 #: phyxels: grid nodes lie up to a cell outside the body, where the phyxels are one-sided.
@@ -23,6 +24,26 @@ def row_reach(model: Model) -> float:
     ``SUPPORT_MAX_SPACINGS`` spacings (``find_neighbourhoods``' cap), so a cut triangle
     farther than this from a point lies between it and none of its phyxels."""
     return SUPPORT_MAX_SPACINGS * model.spacing
+
+
+def _nearest_cap(model: Model) -> float:
+    """[m] the farthest a point's ``NODE_POINTS`` nearest phyxels are looked for."""
+    return SUPPORT_MAX_SPACINGS * model.spacing / SUPPORT_SCALE
+
+
+def row_radii(model: Model, points: np.ndarray) -> np.ndarray:
+    """The kernel radius [m] (P,) float32 of the row ``NodeCoupling`` gives each point of
+    ``points`` [m] (P, 3), the same kernel with the same arguments: its phyxels lie strictly
+    within it, so a cut triangle no nearer the point lies between it and none of them."""
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    radii = wp.zeros(len(pts), dtype=float, device=model.device)
+    if len(pts):
+        wp.launch(compute_support_radii, dim=len(pts),
+                  inputs=[model.grid.id, model.rest,
+                          wp.array(pts, dtype=wp.vec3, device=model.device), NODE_POINTS,
+                          _nearest_cap(model), SUPPORT_SCALE, 0],
+                  outputs=[radii], device=model.device)
+    return radii.numpy()
 
 
 class NodeCoupling:
@@ -47,8 +68,7 @@ class NodeCoupling:
         pts = np.asarray(points, np.float64).reshape(-1, 3)
         at = wp.array(pts, dtype=wp.vec3, device=d)
         hood = find_neighbourhoods(model.grid, model.rest, at, NODE_POINTS,
-                                   SUPPORT_MAX_SPACINGS * model.spacing / SUPPORT_SCALE,
-                                   SUPPORT_SCALE, False, d)
+                                   _nearest_cap(model), SUPPORT_SCALE, False, d)
         raw = wp.zeros(len(hood.indices), dtype=float, device=d)
         if len(pts):
             wp.launch(compute_node_weights, dim=len(pts),

@@ -11,7 +11,7 @@ from ..occlusion import cut_mesh
 from ..scene import MeshShape, Scene
 from ..shapes import shape_surface
 from ..splitting_cubes.body import CutStats, SplittingCubes
-from .coupling import NodeCoupling, row_reach
+from .coupling import NodeCoupling, row_radii, row_reach
 
 __all__ = ["CutSurface", "PRIMITIVE_REFINEMENT", "SURFACE_TOLERANCE", "OCCLUSION_NUDGE",
            "REACH_BATCH_TRIANGLES"]
@@ -66,6 +66,8 @@ class CutSurface:
         lo = self.cubes.grid.origin
         #: the grid's corners [m] (2, 3): a cut triangle wholly outside cuts nothing
         self.grid_bounds = np.stack([lo, lo + cell * (self.cubes.grid.dims - 1)])
+        # each grid node's kernel radius [m] (``row_radii``), NaN until a cut comes near
+        self._radii = np.full(int(np.prod(self.cubes.grid.dims)), np.nan, np.float32)
         self.reset()
 
     def reset(self) -> None:
@@ -152,21 +154,28 @@ class CutSurface:
 
     def _reach(self, needed: np.ndarray, mesh: wp.Mesh | None) -> None:
         """The reached nodes take the kept cut triangles (``mesh`` their BVH, or None): the
-        grid nodes within a row's reach of them (a cell more for round-off) and the nodes
-        the coupling is about to append (``needed``) join them, and all are hidden by the
-        triangles. A node that joins now was out of reach of every earlier cut: its row as
-        ``NodeCoupling`` makes it is its row hidden by all of them."""
+        grid nodes whose kernel radius (and a cell, for round-off) reaches the triangles'
+        bounds, and the nodes the coupling is about to append (``needed``), join them, and
+        all are hidden by the triangles. A node that joins now was out of reach of every
+        earlier cut: its row as ``NodeCoupling`` makes it is its row hidden by all of them."""
         triangles = np.concatenate(self._pending)
         mesh = cut_mesh(triangles, self.device) if mesh is None else mesh
         g = self.cubes.grid
-        reach = row_reach(self.body.model) + g.cell
-        lo = np.floor((triangles.min(axis=(0, 1)) - reach - g.origin) / g.cell)
-        hi = np.ceil((triangles.max(axis=(0, 1)) + reach - g.origin) / g.cell)
-        lo, hi = (np.clip(v.astype(np.int64), 0, g.dims - 1) for v in (lo, hi))
+        low, high = triangles.min(axis=(0, 1)), triangles.max(axis=(0, 1))
+        reach = row_reach(self.body.model) + g.cell  # no kernel radius is larger
+        lo = np.clip(np.floor((low - reach - g.origin) / g.cell).astype(np.int64), 0,
+                     g.dims - 1)
+        hi = np.clip(np.ceil((high + reach - g.origin) / g.cell).astype(np.int64), 0,
+                     g.dims - 1)
         ranges = [np.arange(lo[a], hi[a] + 1) for a in range(3)]
         near = g.key(np.stack(np.meshgrid(*ranges, indexing="ij"), -1).reshape(-1, 3))
-        candidates = np.union1d(near, needed)
-        joining = candidates[~np.isin(candidates, self._reached.keys)]
+        near = near[~np.isin(near, self._reached.keys)]
+        unknown = near[np.isnan(self._radii[near])]
+        self._radii[unknown] = row_radii(self.body.model, g.position(unknown))
+        at = g.position(near)
+        gap = np.linalg.norm(np.maximum(np.maximum(low - at, at - high), 0.0), axis=1)
+        joining = np.union1d(near[gap < self._radii[near] + g.cell],
+                             needed[~np.isin(needed, self._reached.keys)])
         keys = np.concatenate([self._reached.keys, joining])
         self._reached = self._reached.update(keys, g.position(keys), None, mesh)
         self._pending = []
