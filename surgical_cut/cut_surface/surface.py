@@ -45,11 +45,11 @@ class CutSurface:
 
     It owns the ``cubes`` (sparse grid, edge events, rest surface), the node ``coupling``
     (each grid node follows the phyxels it sees past the cuts, eq. 5) and the rows of the
-    reached nodes: every grid node, surface node or not, within a row's reach
-    (``row_reach``) of a cut, hidden by every cut so far. A node the surface comes to need
-    takes its row from them, so a cut is kept only until they have taken it (a batch of at
-    most ``REACH_BATCH_TRIANGLES``): the memory grows with the tissue cut, not with the
-    cuts (a blade sweeping through its own incision again reaches no new node).
+    reached nodes: every grid node, surface node or not, whose kernel radius
+    (``row_radii``) reaches a cut, hidden by every cut so far. A node the surface comes to
+    need takes its row from them, so a cut is kept only until they have taken it (a batch
+    of at most ``REACH_BATCH_TRIANGLES``): the memory grows with the tissue cut, not with
+    the cuts (a blade sweeping through its own incision again reaches no new node).
 
     Args:
         scene: a validated scene; its shape and grid cell make the cubes.
@@ -74,7 +74,7 @@ class CutSurface:
         """Back to the uncut surface, no node reached by a cut."""
         self.cubes.reset()
         self.coupling: NodeCoupling | None = None  # made when the surface first follows
-        # every grid node within a row's reach of a cut, hidden by every cut so far
+        # every grid node whose kernel radius reaches a cut, hidden by every cut so far
         self._reached = NodeCoupling(self.body.model, np.zeros((0, 3)), None,
                                      np.zeros(0, np.int64))
         self._fresh: list[tuple[np.ndarray, wp.Mesh]] = []  # cuts the coupling has not seen
@@ -119,7 +119,7 @@ class CutSurface:
 
     @property
     def reached_nodes(self) -> int:
-        """Grid nodes within a row's reach of a cut, whose rows the surface keeps."""
+        """Grid nodes whose kernel radius reaches a cut, whose rows the surface keeps."""
         return self._reached.count
 
     @property
@@ -157,7 +157,8 @@ class CutSurface:
         grid nodes whose kernel radius (and a cell, for round-off) reaches the triangles'
         bounds, and the nodes the coupling is about to append (``needed``), join them, and
         all are hidden by the triangles. A node that joins now was out of reach of every
-        earlier cut: its row as ``NodeCoupling`` makes it is its row hidden by all of them."""
+        earlier cut, or it would have joined then: its row as ``NodeCoupling`` makes it is
+        its row hidden by all of them."""
         triangles = np.concatenate(self._pending)
         mesh = cut_mesh(triangles, self.device) if mesh is None else mesh
         g = self.cubes.grid
