@@ -12,7 +12,8 @@ from surgical_cut.meshless.damping import (damping_for_ratio, implicit_ratio_flo
                                            step_factor)
 from surgical_cut.meshless.implicit.solver import IMPLICIT_STEP
 from surgical_cut.reference.cantilever import Cantilever
-from surgical_cut.reference.modal_fem import fem_beam, fem_modes, timoshenko_frequency
+from surgical_cut.reference.modal_fem import (euler_bernoulli_frequency, fem_beam, fem_modes,
+                                              timoshenko_frequency)
 
 ACROSS = 4
 #: [s] the free vibration the test records: two periods
@@ -32,28 +33,39 @@ def free_fit(beam, integrator, damping=0.0, step=None):
 
 
 @pytest.fixture(scope="module")
-def explicit_omega(beam):
-    return free_fit(beam, "explicit").omega
+def explicit_fit(beam):
+    return free_fit(beam, "explicit")
 
 
-def test_scikit_fem_first_mode_lies_between_the_beam_theories_own_and_a_finer_mesh():
-    hz, _ = fem_modes(fem_beam(Cantilever(), 4), 2)
-    # the clamped face stiffens the 3D beam a little over Timoshenko's (13.53 Hz); 6 cells
-    # across give 13.80 Hz (the bench), 0.2 % below these 4
-    assert hz[0] == pytest.approx(13.83, rel=0.002)
-    assert 1.0 < hz[0] / timoshenko_frequency(Cantilever()) < 1.03
+@pytest.fixture(scope="module")
+def explicit_omega(explicit_fit):
+    return explicit_fit.omega
 
 
-def test_the_explicit_first_bending_frequency_is_fem_s(explicit_omega):
-    fem_hz = fem_modes(fem_beam(Cantilever(), 4), 1)[0][0]
+@pytest.fixture(scope="module")
+def fem_hz():
+    """scikit-fem's two lowest frequencies [Hz], 4 cells across (0.2 % above 6 across)."""
+    return fem_modes(fem_beam(Cantilever(), 4), 2)[0]
+
+
+def test_scikit_fem_first_modes_are_a_bending_pair_between_the_beam_theories(fem_hz):
+    beam, hz = Cantilever(), fem_hz
+    # the square section bends alike in y and z; shear lowers the frequency below
+    # Euler-Bernoulli's, and the clamped face (which holds the section's Poisson
+    # contraction) raises it above Timoshenko's
+    assert hz[1] == pytest.approx(hz[0], rel=1e-3)
+    assert timoshenko_frequency(beam) < hz[0] < euler_bernoulli_frequency(beam)
+
+
+def test_the_explicit_first_bending_frequency_is_fem_s(explicit_omega, fem_hz):
     # 4 across the material is 2.5-2.9 % too soft statically (meshless_accuracy), so its
     # frequency about half that too low: -1.3 % measured; 2.5 % leaves the fit's and the
     # coarse FEM mesh's few tenths of a percent
-    assert explicit_omega / (2 * math.pi) == pytest.approx(fem_hz, rel=0.025)
+    assert explicit_omega / (2 * math.pi) == pytest.approx(fem_hz[0], rel=0.025)
 
 
-def test_symplectic_euler_keeps_the_amplitude_without_damping(beam):
-    assert free_fit(beam, "explicit").ratio < 1e-3
+def test_symplectic_euler_keeps_the_amplitude_without_damping(explicit_fit):
+    assert explicit_fit.ratio < 1e-3
 
 
 def test_the_implicit_solver_damps_and_slows_as_backward_euler(beam, explicit_omega):

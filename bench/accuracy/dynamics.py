@@ -202,12 +202,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true",
                         help=f"only {QUICK_ACROSS} phyxels across")
+    parser.add_argument("--across", type=int, nargs="+",
+                        help=f"these phyxels across (default {ACROSS})")
     args = parser.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     wp.init()
     device = "cpu"
     beam = Cantilever()
-    across_list = QUICK_ACROSS if args.quick else ACROSS
+    across_list = args.across or (QUICK_ACROSS if args.quick else ACROSS)
     progress = Progress(len(FEM_CELLS) + 2 + len(across_list))
 
     import skfem
@@ -276,7 +278,7 @@ def main() -> None:
                                "fit": fit, "naive": 2 * ratio * explicit_omega})
                 progress.say(f"ratio {ratio} {integrator} {step}: damping {damping:.2f} /s,"
                              f" decay/omega {fit.sigma / explicit_omega:.4f}")
-        if across in PRESS_ACROSS:
+        if across in PRESS_ACROSS or across == across_list[-1] and not press_runs:
             press_runs[across] = {}
             for integrator, step in runs:
                 t0 = time.perf_counter()
@@ -367,10 +369,9 @@ def write_results(beam, fem, rows, checks, fem_press, press_runs, skfem_version,
         "",
         f"Mesh convergence: the first frequency moves by {fine / coarse - 1:+.2%} from "
         f"{FEM_CELLS[0]} to {FEM_CELLS[1]} cells across; the reference is {reference:.3f} Hz "
-        f"({FEM_CELLS[1]} across, the vertical mode of the first pair). It is {reference / timo - 1:+.1%} above Timoshenko's "
-        "beam: the clamped face holds the section's Poisson contraction, which a beam "
-        "theory does not (the static tip deflection shows the same, "
-        "`meshless_accuracy-cpu.md`).",
+        f"({FEM_CELLS[1]} across, the vertical mode of the first pair). It is "
+        f"{reference / timo - 1:+.1%} above Timoshenko's beam: the clamped face holds the "
+        "section's Poisson contraction, which a beam theory does not.",
         "",
         "## First bending frequency, free vibration",
         "",
@@ -379,8 +380,9 @@ def write_results(beam, fem, rows, checks, fem_press, press_runs, skfem_version,
         "1/z = 1 + i omega dt), and backward Euler's theory for the explicit row's "
         "frequency at that step: |z| = 1 / sqrt(1 + (omega dt)^2), "
         "arg z = atan(omega dt); the damping the step adds to backward Euler's own, "
-        "2 (Re(1/z) - 1) / dt (0 for backward Euler undamped). Damping ratio sigma / sqrt(sigma^2 + omega^2) of the "
-        "fitted decay sigma; log decrement 2 pi sigma / omega.",
+        "2 (Re(1/z) - 1) / dt (0 for backward Euler undamped). Damping ratio "
+        "sigma / sqrt(sigma^2 + omega^2) of the fitted decay sigma; log decrement "
+        "2 pi sigma / omega.",
         "",
         "| across | phyxels | integrator | step ms | tip sag mm | frequency Hz | error | "
         "damping ratio | log decrement | amplitude a step (theory) | frequency, theory Hz "
