@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from bench.accuracy.dynamics import FRAME_S, MeshlessBeam, fit_damped_cosine
+from bench.accuracy.dynamics import FRAME_S, MeshlessBeam, fit_release
 from surgical_cut.meshless.damping import (damping_for_ratio, implicit_ratio_floor,
                                            step_factor)
 from surgical_cut.meshless.implicit.solver import IMPLICIT_STEP
@@ -29,7 +29,7 @@ def beam():
 def free_fit(beam, integrator, damping=0.0, step=None):
     body, sagged = beam
     t, tip = body.record([(0.0, FREE_S)], integrator, damping, step, start=sagged)
-    return fit_damped_cosine(t, tip)
+    return fit_release(t, tip, integrator)
 
 
 @pytest.fixture(scope="module")
@@ -72,9 +72,9 @@ def test_the_implicit_solver_damps_and_slows_as_backward_euler(beam, explicit_om
     fit = free_fit(beam, "implicit", step=IMPLICIT_STEP)
     z = step_factor(explicit_omega, IMPLICIT_STEP, 0.0, "implicit")
     # omega dt = 1.4 at a step a frame: 0.57 of the amplitude a step, 2/3 of the frequency
-    assert math.exp(-fit.sigma * IMPLICIT_STEP) == pytest.approx(abs(z), rel=0.03)
+    assert math.exp(-fit.sigma * IMPLICIT_STEP) == pytest.approx(abs(z), rel=0.01)
     assert fit.omega * IMPLICIT_STEP == pytest.approx(math.atan(explicit_omega
-                                                                * IMPLICIT_STEP), rel=0.03)
+                                                                * IMPLICIT_STEP), rel=0.01)
 
 
 @pytest.mark.parametrize("integrator, ratio", [("implicit", 0.5), ("explicit", 0.05)])

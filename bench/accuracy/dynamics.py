@@ -176,13 +176,22 @@ class MeshlessBeam:
         return np.array(times), np.array(tips)
 
 
+def fit_release(t: np.ndarray, tip: np.ndarray, integrator: str) -> Fit:
+    """The first mode's fit to a free vibration's record. An implicit record is fitted from
+    its second sample: the first step carries the release's higher modes (the second
+    bending pair keeps 0.12 of its amplitude over a step of 1/60 s), which a one-mode fit
+    would take for extra damping."""
+    skip = 1 if integrator == "implicit" else 0
+    return fit_damped_cosine(t[skip:], tip[skip:])
+
+
 def free_vibration(body: MeshlessBeam, sagged: Substepper, integrator: str, damping: float,
                    step: float | None) -> tuple[np.ndarray, np.ndarray, Fit, float]:
     """The free vibration after the sag's release: times, tip, its fit and the run [s]."""
     t0 = time.perf_counter()
     t, tip = body.record([(0.0, FREE_S)], integrator, damping, step, start=sagged)
     wp.synchronize_device(body.device)
-    return t, tip, fit_damped_cosine(t, tip), time.perf_counter() - t0
+    return t, tip, fit_release(t, tip, integrator), time.perf_counter() - t0
 
 
 def press(t: float) -> float:
