@@ -8,8 +8,8 @@ quadratic tetrahedra with the consistent mass matrix, modes by shift-invert Lanc
 meshes, and Euler-Bernoulli and Timoshenko. Frequencies are found from a free vibration:
 the beam sags under gravity to rest (backward Euler, damping 175 /s), gravity is switched
 off and the tip (the centre of the free end, read through eq. 5) is recorded, every
-millisecond (explicit) or every step (implicit); a damped cosine fitted to it gives the
-frequency and the decay rate. The implicit solver's numbers are compared with backward
+millisecond (explicit) or every step (implicit); a damped cosine fitted to it (implicit:
+from the second step, ``fit_release``) gives the frequency and the decay rate. The implicit solver's numbers are compared with backward
 Euler's factor a step for the body's own frequency (``meshless/damping.py``). The press:
 from rest, a body force of 1 g along -z held for HOLD_S, then released; FEM's response by
 Newmark (average acceleration) and by backward Euler at the implicit solver's steps.
