@@ -92,14 +92,13 @@ def fem_modes(system: FemBeam, count: int = 6) -> tuple[np.ndarray, np.ndarray]:
 
 
 def fem_response(system: FemBeam, load: Callable[[float], float], dt: float, duration: float,
-                 scheme: str = "newmark", damping: float = 0.0) -> tuple[np.ndarray,
-                                                                          np.ndarray]:
-    """The tip's z displacement [m] (steps + 1,) at times [s] (steps + 1,) from rest under
-    the body force ``load(t)`` [m/s^2] along -z, mass-proportional ``damping`` c [1/s]
-    (force -c M v), steps of ``dt`` [s] over ``duration`` [s].
+                 scheme: str = "newmark") -> tuple[np.ndarray, np.ndarray]:
+    """Times [s] (steps + 1,) and the tip's z displacement [m] (steps + 1,) from rest under
+    the body force ``load(t)`` [m/s^2] along -z, undamped, steps of ``dt`` [s] over
+    ``duration`` [s].
 
     ``scheme``: "newmark" (average acceleration: second order, no numerical damping) or
-    "backward_euler" as the implicit meshless solver takes it ((M (1 + c dt) + dt^2 K) v'
+    "backward_euler" as the implicit meshless solver takes it ((M + dt^2 K) v'
     = M v + dt (F - K x), x' = x + dt v', the load F of the step's middle: a meshless
     solver holds its gravity over a step)."""
     k, m, f = system.stiffness, system.mass, system.weight
@@ -108,18 +107,17 @@ def fem_response(system: FemBeam, load: Callable[[float], float], dt: float, dur
     x, v = np.zeros(len(f)), np.zeros(len(f))
     tip = np.zeros(steps + 1)
     if scheme == "newmark":
-        a = scipy.sparse.linalg.spsolve(m.tocsc(), load(0.0) * f - k @ x - damping * (m @ v))
-        lhs = scipy.sparse.linalg.splu((k + (4 / dt ** 2 + 2 * damping / dt) * m).tocsc())
+        a = scipy.sparse.linalg.spsolve(m.tocsc(), load(0.0) * f - k @ x)
+        lhs = scipy.sparse.linalg.splu((k + (4 / dt ** 2) * m).tocsc())
         for n in range(steps):
-            rhs = load(t[n + 1]) * f + m @ ((4 / dt ** 2) * x + (4 / dt) * v + a
-                                            + damping * ((2 / dt) * x + v))
+            rhs = load(t[n + 1]) * f + m @ ((4 / dt ** 2) * x + (4 / dt) * v + a)
             x_new = lhs.solve(rhs)
             v_new = (2 / dt) * (x_new - x) - v
             a = (4 / dt ** 2) * (x_new - x) - (4 / dt) * v - a
             x, v = x_new, v_new
             tip[n + 1] = x[system.tip]
     elif scheme == "backward_euler":
-        lhs = scipy.sparse.linalg.splu(((1 + damping * dt) * m + dt ** 2 * k).tocsc())
+        lhs = scipy.sparse.linalg.splu((m + dt ** 2 * k).tocsc())
         for n in range(steps):
             v = lhs.solve(m @ v + dt * (load(t[n] + 0.5 * dt) * f - k @ x))
             x = x + dt * v
