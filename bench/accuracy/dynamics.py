@@ -57,7 +57,7 @@ SAG_DAMPING, SAG_S = 175.0, 1.0
 #: the press: 1 g held this long [s] (about 1.4 periods, so that the beam is moving at the
 #: release), then PRESS_FREE_S [s] released
 HOLD_S, PRESS_FREE_S = 0.1, 0.2
-#: [s] the FEM time history's Newmark step (omega dt = 0.02: period error 3e-5)
+#: [s] the FEM time history's Newmark step (omega dt = 0.022: period error 4e-5)
 NEWMARK_DT = 2.5e-4
 #: the damping ratios whose scene damping is checked: (integrator, step [s], ratio)
 RATIO_CHECKS = (("explicit", None, 0.05), ("implicit", IMPLICIT_STEPS[0], 0.5),
