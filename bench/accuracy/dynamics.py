@@ -14,7 +14,7 @@ Euler's factor a step for the body's own frequency (``meshless/damping.py``). Th
 from rest, a body force of 1 g along -z held for HOLD_S, then released; FEM's response by
 Newmark (average acceleration) and by backward Euler at the implicit solver's steps.
 
-    .venv/bin/python -m bench.accuracy.dynamics [--quick]
+    .venv/bin/python -m bench dynamics [--quick]
     # writes docs/results/dynamics.md and dynamics.png
 """
 
@@ -355,7 +355,7 @@ def write_results(beam, fem, rows, checks, fem_press, press_runs, skfem_version,
         "# Meshless dynamics: the cantilever's first bending frequency, damping, a press",
         "",
         f"Machine: {describe()} (shared with other jobs: times are under load); code "
-        f"{commit()}. Written by `python -m bench.accuracy.dynamics`.",
+        f"{commit()}. Written by `python -m bench dynamics`.",
         "",
         f"Beam {beam.length * 1e3:.0f} x {beam.width * 1e3:.0f} x {beam.height * 1e3:.0f} mm, "
         f"E = {beam.youngs_modulus / 1e6:g} MPa, nu = {beam.poisson_ratio}, "
