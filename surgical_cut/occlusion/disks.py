@@ -9,7 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .kernels import DISK_RADIUS, cast_disk_rays, find_touched_pairs, weigh_touched_pairs
+from .kernels import (DISK_RADIUS, STANDOFF, cast_disk_rays, compute_occlusion_origins,
+                      find_touched_pairs, weigh_touched_pairs)
 
 __all__ = ["OcclusionDisks", "OcclusionStats", "disk_samples", "cut_mesh", "obscured_samples",
            "DISK_RADIUS"]
@@ -38,8 +39,9 @@ def cut_mesh(triangles: np.ndarray, device: str) -> wp.Mesh:
 def obscured_samples(mesh: wp.Mesh, pa: np.ndarray, pb: np.ndarray, samples: int,
                      device: str) -> np.ndarray:
     """Obscured samples (P,) int of the disks of arbitrary pairs (pa, pb) [m] (P, 3), pa
-    standing for the lower phyxel index, by the same kernel ``OcclusionDisks`` casts with
-    (for probes and charts: no model, no masks kept)."""
+    standing for the lower phyxel index, by the same kernel ``OcclusionDisks`` casts with,
+    from the points themselves (for probes and charts: no model, no cells, no masks kept;
+    ``OcclusionDisks.origins`` gives a model's phyxels' origins)."""
     p = len(pa)
     if p == 0:
         return np.zeros(0, np.int64)
@@ -90,6 +92,9 @@ class OcclusionDisks:
         self.samples = int(samples)
         self.disk_samples = len(disk_samples(self.samples))
         d = model.device
+        #: each phyxel's cell edge [m] (N,): a cut within STANDOFF of it moves its origin
+        self._cell = wp.array(np.cbrt(model.volume.numpy()), dtype=float, device=d)
+        self._origins = wp.clone(model.rest)
         self.mask_of_slot = wp.full(max(model.edge_slots, 1), -1, dtype=wp.int32, device=d)
         self.masks = wp.zeros((0, self.samples), dtype=wp.int32, device=d)
         self.changed = wp.zeros(max(model.count, 1), dtype=wp.int32, device=d)
@@ -106,6 +111,18 @@ class OcclusionDisks:
         self.masks.zero_()
         self.mask_count = 0
         self.severed = 0
+
+    def origins(self, mesh: wp.Mesh, out: wp.array | None = None) -> wp.array:
+        """The points [m] (N,) vec3 the disks see each phyxel's pairs from against the cut
+        triangles of ``mesh``: its rest position, or, where a cut passes closer than
+        ``STANDOFF`` of its cell's edge, that far off the cut on its own side
+        (``kernels.compute_occlusion_origins``). Into ``out`` when given."""
+        m = self.model
+        out = wp.empty(m.count, dtype=wp.vec3, device=m.device) if out is None else out
+        if m.count:
+            wp.launch(compute_occlusion_origins, dim=m.count,
+                      inputs=[mesh.id, m.rest, self._cell, STANDOFF], outputs=[out], device=m.device)
+        return out
 
     def update(self, triangles: np.ndarray, mesh: wp.Mesh | None = None) -> OcclusionStats:
         """Casts the disks of the pairs near new cut triangles (rest space [m], (K, 3, 3))
@@ -140,8 +157,9 @@ class OcclusionDisks:
         stats.masks = masks
         stats.pairs = touched
         if touched:
+            origins = self.origins(mesh, self._origins)
             wp.launch(cast_disk_rays, dim=(touched, self.samples),
-                      inputs=[mesh.id, m.rest, m.neighbours, self._touched_slot,
+                      inputs=[mesh.id, origins, m.neighbours, self._touched_slot,
                               self._touched_owner, self.mask_of_slot, self.samples],
                       outputs=[self.masks], device=d)
             wp.launch(weigh_touched_pairs, dim=touched,

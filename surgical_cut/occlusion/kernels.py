@@ -1,9 +1,11 @@
 """Warp kernels of the occlusion disks (§7.1-7.2), ray casts against a ``wp.Mesh`` BVH.
 
-The disk of a phyxel pair (a, b), a < b, lies at the pair's midpoint, perpendicular to it,
-of radius ``DISK_RADIUS`` times half the pair's length; its s x s samples are the centres of
-the cells of the square around it that fall inside the disk. A sample is obscured when a cut
-triangle lies on either of its rays from ``a`` and ``b``. The frame of the disk depends only on
+The disk of a phyxel pair (a, b), a < b, lies at the midpoint of the pair's occlusion origins,
+perpendicular to it, of radius ``DISK_RADIUS`` times half the origins' distance; its s x s
+samples are the centres of the cells of the square around it that fall inside the disk. A
+sample is obscured when a cut triangle lies on either of its rays from the origins of ``a``
+and ``b``. A phyxel's origin is its rest position, unless a cut passes within ``STANDOFF`` of its
+cell (``compute_occlusion_origins``). The frame of the disk depends only on
 (a, b), so the two edge slots of a pair (a's row and b's) see the same samples. Row r of a
 pair's mask is one 32-bit word (bit c: sample (r, c) obscured), written by one thread.
 """
@@ -50,6 +52,44 @@ def ray_blocked(mesh: wp.uint64, start: wp.vec3, end: wp.vec3, overshoot: float)
         return False
     query = wp.mesh_query_ray(mesh, start, seg / length, length * (1.0 + overshoot))
     return query.result
+
+
+#: A phyxel's pairs are seen from at least this many of its cell's edges off a cut
+#: (``compute_occlusion_origins``).
+STANDOFF = 0.05
+
+
+@wp.kernel
+def compute_occlusion_origins(mesh: wp.uint64, rest: wp.array(dtype=wp.vec3),
+                              cell: wp.array(dtype=float), standoff: float,
+                              origins: wp.array(dtype=wp.vec3)):
+    """Where phyxel i's pairs are seen from against the cut triangles of ``mesh`` [m] (N,)
+    vec3: its rest position, or, where a cut passes closer than ``standoff`` times its cell
+    edge c_i [m], that far off the cut along the nearest triangle's normal, on its own side
+    (the side the cut's nudge leaves its centre on): p + (standoff c_i - d) n, d the distance
+    to the nearest cut point.
+
+    A phyxel on a cut (a lattice plane, which a cut along it meets) would see every pair
+    that the cut separates cross it at the phyxel itself, where the disk's cones shrink to a
+    point: which of its pairs cross above the cut's front (an edge of the cut through the
+    phyxel, e.g. a slit ending on a row) would turn on the nudge's rounding alone, and the
+    nudge leaves them all uncut. Seen from a point just off the cut, a pair crosses it a
+    little way along, as the pairs of a phyxel beside the cut do: those rising past the
+    front are cut, those along it half, those below it not. The move is continuous (zero at
+    the standoff) and leaves phyxels farther off as they were."""
+    i = wp.tid()
+    p = rest[i]
+    reach = standoff * cell[i]
+    origins[i] = p
+    query = wp.mesh_query_point_no_sign(mesh, p, reach)
+    if query.result:
+        nearest = wp.mesh_eval_position(mesh, query.face, query.u, query.v)
+        off = p - nearest
+        gap = wp.length(off)
+        if gap < reach:
+            normal = wp.mesh_eval_face_normal(mesh, query.face)
+            side = wp.sign(wp.dot(off, normal))
+            origins[i] = p + (side * (reach - gap)) * normal
 
 
 @wp.func
@@ -101,19 +141,20 @@ def find_touched_pairs(mesh: wp.uint64, rest: wp.array(dtype=wp.vec3),
 
 
 @wp.kernel
-def cast_disk_rays(mesh: wp.uint64, rest: wp.array(dtype=wp.vec3),
+def cast_disk_rays(mesh: wp.uint64, origins: wp.array(dtype=wp.vec3),
                    neighbours: wp.array(dtype=wp.int32), touched_slot: wp.array(dtype=wp.int32),
                    touched_owner: wp.array(dtype=wp.int32), mask_of_slot: wp.array(dtype=wp.int32),
                    samples: int, masks: wp.array2d(dtype=wp.int32)):
-    """Thread (t, r): row r of touched pair t; sets the bits of newly obscured samples."""
+    """Thread (t, r): row r of touched pair t; sets the bits of newly obscured samples, the
+    rays cast from the phyxels' ``origins`` [m] (``compute_occlusion_origins``)."""
     t, r = wp.tid()
     k = touched_slot[t]
     i = touched_owner[t]
     j = neighbours[k]
     a = wp.min(i, j)
     b = wp.max(i, j)
-    pa = rest[a]
-    pb = rest[b]
+    pa = origins[a]
+    pb = origins[b]
     centre, e1, e2 = compute_disk_frame(pa, pb)
     m = mask_of_slot[k]
     bits = masks[m, r]
