@@ -8,7 +8,7 @@ from surgical_cut import load_scene
 from surgical_cut.cutting import plane_triangles
 from surgical_cut.cut_surface import NodeCoupling
 from surgical_cut.meshless import Model, sample_phyxels
-from surgical_cut.occlusion import OcclusionDisks, disk_samples
+from surgical_cut.occlusion import OcclusionDisks, cut_mesh, disk_samples
 from surgical_cut.reference.occlusion import EmbreeOccluder, disk_points
 
 SPACING = 0.004
@@ -57,9 +57,9 @@ def test_warp_counts_match_embree_within_one_sample_per_disk():
     slots, owner, neighbour = pairs(model)
     weights = model.pair_weights.numpy()[slots]
     touched = disks.mask_of_slot.numpy()[slots] >= 0
-    rest = model.rest.numpy().astype(np.float64)
+    origins = disks.origins(cut_mesh(tri, "cpu")).numpy().astype(np.float64)
     a, b = np.minimum(owner, neighbour)[touched], np.maximum(owner, neighbour)[touched]
-    want = EmbreeOccluder(tri).obscured(rest[a], rest[b], 16)
+    want = EmbreeOccluder(tri).obscured(origins[a], origins[b], 16)
     got = np.rint((1.0 - weights[touched]) * disks.disk_samples).astype(int)
     assert np.abs(got - want).max() <= 1
     assert (want > 0).sum() > 100 and (got == want).mean() > 0.99
@@ -89,15 +89,25 @@ def test_masks_count_a_sample_once_and_cuts_in_pieces_add_up():
     rng = np.random.default_rng(3)
     tri = random_triangles(rng, 30, 0.004)
     whole, halves, twice = block(), block(), block()
-    OcclusionDisks(whole).update(tri)
+    disks = OcclusionDisks(whole)
+    disks.update(tri)
     d = OcclusionDisks(halves)
     d.update(tri[:15])
     second = d.update(tri[15:])
     d2 = OcclusionDisks(twice)
     d2.update(tri)
     again = d2.update(tri)
-    np.testing.assert_array_equal(halves.pair_weights.numpy(), whole.pair_weights.numpy())
     np.testing.assert_array_equal(twice.pair_weights.numpy(), whole.pair_weights.numpy())
+    # in pieces, a phyxel within the standoff of a cut sees each piece from the point off
+    # that piece's triangles: its pairs may differ by a few samples; all others add up exactly
+    origins = disks.origins(cut_mesh(tri, "cpu")).numpy()
+    moved = np.flatnonzero((origins != whole.rest.numpy()).any(axis=1))
+    slots, owner, neighbour = pairs(whole)
+    near = np.isin(owner, moved) | np.isin(neighbour, moved)
+    assert 0 < near.sum() < 0.1 * len(slots)
+    got, want = halves.pair_weights.numpy()[slots], whole.pair_weights.numpy()[slots]
+    np.testing.assert_array_equal(got[~near], want[~near])
+    assert np.abs(got[near] - want[near]).max() <= 8 / disks.disk_samples
     assert again.rows == 0 and again.new_masks == 0 and second.new_masks > 0
 
 

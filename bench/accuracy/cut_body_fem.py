@@ -141,17 +141,17 @@ def triangles_of(mesh: wp.Mesh) -> np.ndarray:
 
 def recast_exact(sim: Simulation) -> int:
     """Gives every pair the disks touched the exact fraction of its disk the cuts leave
-    visible (Embree, ``EXACT_SAMPLES`` per side, against every cut so far), refits and
-    relabels the body; returns the pairs recast."""
+    visible (Embree, ``EXACT_SAMPLES`` per side, against every cut so far, seen from the
+    disks' own origins), refits and relabels the body; returns the pairs recast."""
     model = sim.body.model
     slots = np.flatnonzero(sim.body.occlusion.mask_of_slot.numpy()[:model.edge_slots] >= 0)
     if len(slots) == 0:
         return 0
     owner, other = model.slot_owner.numpy()[slots], model.neighbours.numpy()[slots]
-    rest = model.rest.numpy().astype(np.float64)
+    cuts = sim.cut_surface.all_cuts()
+    origins = sim.body.occlusion.origins(cuts).numpy().astype(np.float64)
     a, b = np.minimum(owner, other), np.maximum(owner, other)
-    hidden = EmbreeOccluder(triangles_of(sim.cut_surface.all_cuts())).obscured(
-        rest[a], rest[b], EXACT_SAMPLES)
+    hidden = EmbreeOccluder(triangles_of(cuts)).obscured(origins[a], origins[b], EXACT_SAMPLES)
     weights = model.pair_weights.numpy()
     weights[slots] = 1.0 - hidden / len(disk_samples(EXACT_SAMPLES))
     model.pair_weights.assign(weights)
@@ -226,9 +226,11 @@ def pair_weights(case: Case, across: int) -> list[str]:
     once = owner < other
     slots, a, b = slots[once], owner[once], other[once]
     rest = model.rest.numpy().astype(np.float64)
-    occluder = EmbreeOccluder(triangles_of(sim.cut_surface.all_cuts()))
+    cuts = sim.cut_surface.all_cuts()
+    origins = sim.body.occlusion.origins(cuts).numpy().astype(np.float64)
+    occluder = EmbreeOccluder(triangles_of(cuts))
     plain, disks = weights["plain visibility"][slots], weights["occlusion disks"][slots]
-    exact = 1.0 - occluder.obscured(rest[a], rest[b], EXACT_SAMPLES) / len(
+    exact = 1.0 - occluder.obscured(origins[a], origins[b], EXACT_SAMPLES) / len(
         disk_samples(EXACT_SAMPLES))
     pa, pb = rest[a], rest[b]
     dx = pb[:, 0] - pa[:, 0]
@@ -236,6 +238,8 @@ def pair_weights(case: Case, across: int) -> list[str]:
         t = (slit.x - pa[:, 0]) / dx
         crosses = (np.abs(dx) > 0) & (t > 1e-9) & (t < 1 - 1e-9)
         height = np.where(crosses, pa[:, 2] + t * (pb[:, 2] - pa[:, 2]), np.nan) - slit.z[0]
+    # a phyxel on the plane (float32 a hair below it) is on its low-x side (the nudge): its
+    # pairs to the high-x side count as crossing, at its own height
     on_plane = ~crosses & (np.isclose(pa[:, 0], slit.x) | np.isclose(pb[:, 0], slit.x))
     lines = [f"{case.name}, {across} across ({spacing * 1e3:g} mm): {len(slots)} pairs the "
              f"cut touches; the disks differ from the exact fraction by "
@@ -249,7 +253,8 @@ def pair_weights(case: Case, across: int) -> list[str]:
              ("crossing it up to a spacing above the front (through the slit)", 1e-9, spacing),
              ("crossing it higher up (through the slit)", spacing, np.inf)]
     groups = [(label, crosses & (height >= lo) & (height < hi)) for label, lo, hi in bands]
-    groups += [("with a phyxel on the slit's plane", on_plane),
+    groups += [("from a phyxel on the slit's plane to its own side or along the plane",
+                on_plane),
                ("not crossing the plane (beside the slit)", ~crosses & ~on_plane)]
     for label, chosen in groups:
         if chosen.any():
