@@ -7,9 +7,11 @@ import pytest
 from surgical_cut import load_scene
 from surgical_cut.cutting import plane_triangles
 from surgical_cut.cut_surface import NodeCoupling
+from surgical_cut.cut_surface.surface import OCCLUSION_NUDGE
 from surgical_cut.meshless import Model, sample_phyxels
 from surgical_cut.occlusion import OcclusionDisks, cut_mesh, disk_samples
 from surgical_cut.reference.occlusion import EmbreeOccluder, disk_points
+from surgical_cut.splitting_cubes.body import NUDGE_DIRECTION
 
 SPACING = 0.004
 
@@ -214,3 +216,41 @@ def test_numpy_oracle_agrees_with_embree():
     pb = pa + rng.normal(size=(60, 3)) * 0.003
     want = EmbreeOccluder(tri).obscured(pa, pb, 16)
     assert np.abs(obscured(tri, pa, pb, 16) - want).max() <= 1 and want.sum() > 0
+
+
+def slit_on_a_layer(x, front, top=0.05):
+    """A cut on the plane x [m] from z = ``front`` [m] up past the block, through its width,
+    nudged as ``CutSurface.record`` nudges what the disks meet: two triangles (2, 3, 3)."""
+    a, b, c, d = ([x, -top, front], [x, top, front], [x, top, top], [x, -top, top])
+    nudge = OCCLUSION_NUDGE * SPACING * NUDGE_DIRECTION
+    return np.array([[a, b, c], [a, c, d]], np.float64) + nudge
+
+
+@pytest.mark.parametrize("samples", [1, 16])
+def test_a_slit_through_a_layer_ending_on_a_row_cuts_the_pairs_that_rise_past_its_front(samples):
+    # the lattice's layer x = 2 mm holds the cut, its row z = 2 mm the front: every pair the
+    # cut separates crosses it at a phyxel. Seen from the phyxels themselves, the nudge left
+    # all the front phyxels' pairs uncut (a slit a row shorter than it is); seen from just off
+    # the cut, those rising past the front are cut, those along it half, those below it not,
+    # as for a slit between two layers
+    model = block(jitter=0.0)
+    disks = OcclusionDisks(model, samples=samples)
+    disks.update(slit_on_a_layer(0.002, 0.002))
+    slots, owner, neighbour = pairs(model)
+    rest, weights = model.rest.numpy(), model.pair_weights.numpy()[slots]
+    a, b = rest[owner], rest[neighbour]
+    same_y = np.isclose(a[:, 1], b[:, 1])
+    from_front = np.isclose(a[:, 0], 0.002) & np.isclose(a[:, 2], 0.002) & same_y
+    beyond = np.isclose(b[:, 0], 0.006)
+    rising, level, falling = (from_front & beyond & np.isclose(b[:, 2], z)
+                              for z in (0.006, 0.002, -0.002))
+    assert rising.sum() == level.sum() == falling.sum() > 0
+    np.testing.assert_array_equal(weights[rising], 0.0)
+    np.testing.assert_array_equal(weights[falling], 1.0)
+    assert (weights[level] > 0.0).all()
+    if samples > 1:
+        np.testing.assert_allclose(weights[level], 0.5, atol=0.05)
+    # above the front, the phyxels of the cut's plane are on its low-x side (the nudge)
+    above = np.isclose(a[:, 0], 0.002) & (a[:, 2] > 0.003) & same_y
+    np.testing.assert_array_equal(weights[above & beyond & (b[:, 2] > 0.001)], 0.0)
+    np.testing.assert_array_equal(weights[above & np.isclose(b[:, 0], -0.002)], 1.0)
