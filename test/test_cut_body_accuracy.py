@@ -1,6 +1,6 @@
 """A cut body against FEM of its cut shape (issue 26): the slit cantilever of
-``bench/accuracy/cut_body_fem.py`` at 4 phyxels across, the scene's default weighting,
-against scikit-fem on a TetGen mesh of the exact slit (manifold3d)."""
+``bench/accuracy/cut_body_fem.py`` at 4 and 5 (the default) phyxels across, the scene's
+default weighting, against scikit-fem on a TetGen mesh of the exact slit (manifold3d)."""
 
 import pytest
 
@@ -38,3 +38,13 @@ def test_a_slit_cantilever_sags_and_opens_as_fem_of_its_cut_shape(slit_beam):
     for quantity, error in (("tip deflection", -0.055), ("opening", -0.137)):
         assert disks[quantity] / cut[quantity] - 1 == pytest.approx(error, abs=0.03)
         assert plain[quantity] < disks[quantity] < cut[quantity]
+
+
+def test_at_the_default_resolution_the_slit_cantilever_is_within_the_goal(slit_beam):
+    # 5 across: the slit's plane holds a layer of phyxels and its front a row, so every pair
+    # the slit separates crosses it at a phyxel (docs/accuracy_cut_bodies.md); the goal is 5 %
+    # on the deflection and 10 % on the opening with the default weighting
+    case, cut, _ = slit_beam
+    disks = case.quantities(meshless(case, 5, "occlusion disks")["u"])
+    assert disks["tip deflection"] == pytest.approx(cut["tip deflection"], rel=0.05)
+    assert disks["opening"] == pytest.approx(cut["opening"], rel=0.10)
