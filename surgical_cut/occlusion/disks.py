@@ -115,13 +115,14 @@ class OcclusionDisks:
     def origins(self, mesh: wp.Mesh, out: wp.array | None = None) -> wp.array:
         """The points [m] (N,) vec3 the disks see each phyxel's pairs from against the cut
         triangles of ``mesh``: its rest position, or, where a cut passes closer than
-        ``STANDOFF`` of its cell's edge, that far off the cut on its own side
+        ``STANDOFF`` times its cell's edge, that far off the cut on its own side
         (``kernels.compute_occlusion_origins``). Into ``out`` when given."""
         m = self.model
         out = wp.empty(m.count, dtype=wp.vec3, device=m.device) if out is None else out
         if m.count:
             wp.launch(compute_occlusion_origins, dim=m.count,
-                      inputs=[mesh.id, m.rest, self._cell, STANDOFF], outputs=[out], device=m.device)
+                      inputs=[mesh.id, m.rest, self._cell, STANDOFF], outputs=[out],
+                      device=m.device)
         return out
 
     def update(self, triangles: np.ndarray, mesh: wp.Mesh | None = None) -> OcclusionStats:

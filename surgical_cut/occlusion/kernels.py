@@ -4,10 +4,11 @@ The disk of a phyxel pair (a, b), a < b, lies at the midpoint of the pair's occl
 perpendicular to it, of radius ``DISK_RADIUS`` times half the origins' distance; its s x s
 samples are the centres of the cells of the square around it that fall inside the disk. A
 sample is obscured when a cut triangle lies on either of its rays from the origins of ``a``
-and ``b``. A phyxel's origin is its rest position, unless a cut passes within ``STANDOFF`` of its
-cell (``compute_occlusion_origins``). The frame of the disk depends only on
-(a, b), so the two edge slots of a pair (a's row and b's) see the same samples. Row r of a
-pair's mask is one 32-bit word (bit c: sample (r, c) obscured), written by one thread.
+and ``b``. A phyxel's origin is its rest position, unless a cut passes closer than
+``STANDOFF`` times its cell's edge (``compute_occlusion_origins``). The frame of the disk
+depends only on (a, b), so the two edge slots of a pair (a's row and b's) see the same
+samples. Row r of a pair's mask is one 32-bit word (bit c: sample (r, c) obscured), written
+by one thread.
 """
 
 from __future__ import annotations
@@ -55,8 +56,9 @@ def ray_blocked(mesh: wp.uint64, start: wp.vec3, end: wp.vec3, overshoot: float)
 
 
 #: A phyxel's pairs are seen from at least this many of its cell's edges off a cut
-#: (``compute_occlusion_origins``).
-STANDOFF = 0.05
+#: (``compute_occlusion_origins``): ten times the cut's nudge (``OCCLUSION_NUDGE``), so the
+#: side is never in doubt, and small, so that it moves only the phyxels a cut all but meets.
+STANDOFF = 0.01
 
 
 @wp.kernel
