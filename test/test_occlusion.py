@@ -7,9 +7,11 @@ import pytest
 from surgical_cut import load_scene
 from surgical_cut.cutting import plane_triangles
 from surgical_cut.cut_surface import NodeCoupling
+from surgical_cut.cut_surface.surface import OCCLUSION_NUDGE
 from surgical_cut.meshless import Model, sample_phyxels
-from surgical_cut.occlusion import OcclusionDisks, disk_samples
+from surgical_cut.occlusion import OcclusionDisks, cut_mesh, disk_samples
 from surgical_cut.reference.occlusion import EmbreeOccluder, disk_points
+from surgical_cut.splitting_cubes.body import NUDGE_DIRECTION
 
 SPACING = 0.004
 
@@ -57,9 +59,9 @@ def test_warp_counts_match_embree_within_one_sample_per_disk():
     slots, owner, neighbour = pairs(model)
     weights = model.pair_weights.numpy()[slots]
     touched = disks.mask_of_slot.numpy()[slots] >= 0
-    rest = model.rest.numpy().astype(np.float64)
+    origins = disks.origins(cut_mesh(tri, "cpu")).numpy().astype(np.float64)
     a, b = np.minimum(owner, neighbour)[touched], np.maximum(owner, neighbour)[touched]
-    want = EmbreeOccluder(tri).obscured(rest[a], rest[b], 16)
+    want = EmbreeOccluder(tri).obscured(origins[a], origins[b], 16)
     got = np.rint((1.0 - weights[touched]) * disks.disk_samples).astype(int)
     assert np.abs(got - want).max() <= 1
     assert (want > 0).sum() > 100 and (got == want).mean() > 0.99
@@ -89,15 +91,25 @@ def test_masks_count_a_sample_once_and_cuts_in_pieces_add_up():
     rng = np.random.default_rng(3)
     tri = random_triangles(rng, 30, 0.004)
     whole, halves, twice = block(), block(), block()
-    OcclusionDisks(whole).update(tri)
+    disks = OcclusionDisks(whole)
+    disks.update(tri)
     d = OcclusionDisks(halves)
     d.update(tri[:15])
     second = d.update(tri[15:])
     d2 = OcclusionDisks(twice)
     d2.update(tri)
     again = d2.update(tri)
-    np.testing.assert_array_equal(halves.pair_weights.numpy(), whole.pair_weights.numpy())
     np.testing.assert_array_equal(twice.pair_weights.numpy(), whole.pair_weights.numpy())
+    # in pieces, a phyxel within the standoff of a cut sees each piece from the point off
+    # that piece's triangles: its pairs may differ by a few samples; all others add up exactly
+    origins = disks.origins(cut_mesh(tri, "cpu")).numpy()
+    moved = np.flatnonzero((origins != whole.rest.numpy()).any(axis=1))
+    slots, owner, neighbour = pairs(whole)
+    near = np.isin(owner, moved) | np.isin(neighbour, moved)
+    assert near.sum() < 0.1 * len(slots)
+    got, want = halves.pair_weights.numpy()[slots], whole.pair_weights.numpy()[slots]
+    np.testing.assert_array_equal(got[~near], want[~near])
+    assert (np.abs(got[near] - want[near]) <= 8 / disks.disk_samples).all()
     assert again.rows == 0 and again.new_masks == 0 and second.new_masks > 0
 
 
@@ -240,3 +252,41 @@ def test_numpy_oracle_agrees_with_embree():
     pb = pa + rng.normal(size=(60, 3)) * 0.003
     want = EmbreeOccluder(tri).obscured(pa, pb, 16)
     assert np.abs(obscured(tri, pa, pb, 16) - want).max() <= 1 and want.sum() > 0
+
+
+def slit_on_a_layer(x, front, top=0.05):
+    """A cut on the plane x [m] from z = ``front`` [m] up past the block, through its width,
+    nudged as ``CutSurface.record`` nudges what the disks meet: two triangles (2, 3, 3)."""
+    a, b, c, d = ([x, -top, front], [x, top, front], [x, top, top], [x, -top, top])
+    nudge = OCCLUSION_NUDGE * SPACING * NUDGE_DIRECTION
+    return np.array([[a, b, c], [a, c, d]], np.float64) + nudge
+
+
+@pytest.mark.parametrize("samples", [1, 16])
+def test_a_slit_through_a_layer_ending_on_a_row_cuts_the_pairs_that_rise_past_its_front(samples):
+    # the lattice's layer x = 2 mm holds the cut, its row z = 2 mm the front: every pair the
+    # cut separates crosses it at a phyxel. Seen from the phyxels themselves, the nudge left
+    # all the front phyxels' pairs uncut (a slit a row shorter than it is); seen from just off
+    # the cut, those rising past the front are cut, those along it half, those below it not,
+    # as for a slit between two layers
+    model = block(jitter=0.0)
+    disks = OcclusionDisks(model, samples=samples)
+    disks.update(slit_on_a_layer(0.002, 0.002))
+    slots, owner, neighbour = pairs(model)
+    rest, weights = model.rest.numpy(), model.pair_weights.numpy()[slots]
+    a, b = rest[owner], rest[neighbour]
+    same_y = np.isclose(a[:, 1], b[:, 1])
+    from_front = np.isclose(a[:, 0], 0.002) & np.isclose(a[:, 2], 0.002) & same_y
+    beyond = np.isclose(b[:, 0], 0.006)
+    rising, level, falling = (from_front & beyond & np.isclose(b[:, 2], z)
+                              for z in (0.006, 0.002, -0.002))
+    assert rising.sum() == level.sum() == falling.sum() > 0
+    np.testing.assert_array_equal(weights[rising], 0.0)
+    np.testing.assert_array_equal(weights[falling], 1.0)
+    assert (weights[level] > 0.0).all()
+    if samples > 1:  # about half: the nudge lifts the front a little into the cones
+        assert (np.abs(weights[level] - 0.5) < 0.2).all()
+    # above the front, the phyxels of the cut's plane are on its low-x side (the nudge)
+    above = np.isclose(a[:, 0], 0.002) & (a[:, 2] > 0.003) & same_y
+    np.testing.assert_array_equal(weights[above & beyond & (b[:, 2] > 0.001)], 0.0)
+    np.testing.assert_array_equal(weights[above & np.isclose(b[:, 0], -0.002)], 1.0)
