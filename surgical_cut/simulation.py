@@ -94,7 +94,11 @@ class FrameStats:
     (both None when nothing was cut); ``solver``: the frame's substeps (counts of
     inverted, speed-clamped and contact phyxels, slow motion; 0 substeps while the body
     sleeps); ``surface_changed``: whether :meth:`Simulation.surface` differs from the last
-    frame; ``triangles``: the surface's triangle count after the frame.
+    frame; ``triangles``: the surface's triangle count after the frame;
+    ``cut_triangles``: the frame's cut in rest space as the body's occlusion and the
+    surface's coupling met it (nudged by the splitting cubes' tie rule), (K, 3, 3) [m] (K = 0
+    when nothing was cut): what a caller that needs every cut so far keeps (the simulation
+    keeps none).
     """
 
     timings: dict[str, float] = field(default_factory=dict)
@@ -105,6 +109,7 @@ class FrameStats:
     solver: SubstepStats | None = None
     surface_changed: bool = False
     triangles: int = 0
+    cut_triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
 
 
 @dataclass(frozen=True)
@@ -340,7 +345,9 @@ class Simulation:
         """Rest-space cut triangles (K, 3, 3) [m] into the node coupling's, the body's disks
         (the occlusion stage) and, when bonds changed, its refit and pieces (the model's)."""
         with timer("occlusion"):
-            stats.occlusion = self.body.occlude(*self.cut_surface.record(rest))
+            nudged, mesh = self.cut_surface.record(rest)
+            stats.cut_triangles = nudged
+            stats.occlusion = self.body.occlude(nudged, mesh)
         if stats.occlusion.rows:
             with timer("model"):
                 stats.pieces = self.body.refit(stats.occlusion)

@@ -123,6 +123,20 @@ def test_cut_changes_the_surface_and_reset_undoes_it(sim):
     assert len(sim.surface()[1]) == before
 
 
+def test_a_cut_reports_its_triangles_in_rest_space_and_an_idle_frame_none(sim):
+    from surgical_cut.cutting import plane_triangles
+
+    sim.reset()  # the body at rest: its deformation is the identity
+    tri = plane_triangles([0.0, 0.0, 0.0], [1.0, 0.2, 0.1], 0.1)
+    rest = sim.cut(tri).cut_triangles
+    assert rest.ndim == 3 and rest.shape[1:] == (3, 3) and len(rest) > 0
+    nearest = np.abs(rest[:, None] - tri[None]).max(axis=(2, 3)).min(axis=1)
+    spacing = sim.scene.resolution.phyxel_spacing
+    assert nearest.max() < 2e-3 * spacing  # each one of those given, nudged by the tie rule
+    assert sim.step(1 / 60).cut_triangles.shape == (0, 3, 3)
+    sim.reset()
+
+
 def test_status_counts_what_the_body_and_the_surface_hold(sim):
     from surgical_cut.cutting import plane_triangles
 

@@ -44,6 +44,7 @@ from bench.scenes import FRAME, cutting, default_scene_dict, push_poses, tool_pa
 from surgical_cut import Simulation, load_scene
 from surgical_cut.cut_surface import NodeCoupling
 from surgical_cut.occlusion import disk_samples
+from surgical_cut.occlusion.disks import cut_mesh
 from surgical_cut.reference.cantilever import Cantilever
 from surgical_cut.reference.cut_fem import (SlitBody, mesh_body, slit_block, slit_cantilever,
                                             solve_body, versions)
@@ -139,16 +140,15 @@ def triangles_of(mesh: wp.Mesh) -> np.ndarray:
     return mesh.points.numpy()[mesh.indices.numpy().reshape(-1, 3)].astype(np.float64)
 
 
-def recast_exact(sim: Simulation) -> int:
-    """Gives every pair the disks touched the exact fraction of its disk the cuts leave
-    visible (Embree, ``EXACT_SAMPLES`` per side, against every cut so far, seen from the
-    disks' own origins), refits and relabels the body; returns the pairs recast."""
+def recast_exact(sim: Simulation, cuts: wp.Mesh) -> int:
+    """Gives every pair the disks touched the exact fraction of its disk the ``cuts`` (every
+    cut so far) leave visible (Embree, ``EXACT_SAMPLES`` per side, seen from the disks' own
+    origins), refits and relabels the body; returns the pairs recast."""
     model = sim.body.model
     slots = np.flatnonzero(sim.body.occlusion.mask_of_slot.numpy()[:model.edge_slots] >= 0)
     if len(slots) == 0:
         return 0
     owner, other = model.slot_owner.numpy()[slots], model.neighbours.numpy()[slots]
-    cuts = sim.cut_surface.all_cuts()
     origins = sim.body.occlusion.origins(cuts).numpy().astype(np.float64)
     a, b = np.minimum(owner, other), np.maximum(owner, other)
     hidden = EmbreeOccluder(triangles_of(cuts)).obscured(origins[a], origins[b], EXACT_SAMPLES)
@@ -168,13 +168,14 @@ def meshless(case: Case, across: int, weighting: str | None) -> dict:
     d = case.scene(spacing)
     d["occlusion"] = {"samples_per_side": SAMPLES[weighting or "occlusion disks"]}
     sim = Simulation(load_scene(d), device="cpu")
-    if weighting is not None:
-        for slit in case.body.slits:
-            sim.cut(slit.triangles())
+    cuts = None
+    if weighting is not None:  # the cuts as the simulation met them: the probe sees them too
+        cuts = cut_mesh(np.concatenate([sim.cut(slit.triangles()).cut_triangles
+                                        for slit in case.body.slits]), "cpu")
         if weighting == "exact fraction":
-            recast_exact(sim)
+            recast_exact(sim, cuts)
     _, frames, dt = RELAX[case.kind]
-    probe = NodeCoupling(sim.body.model, case.points, sim.cut_surface.all_cuts())
+    probe = NodeCoupling(sim.body.model, case.points, cuts)
     last = None
     for _ in range(frames):
         sim.body.step(sim.control, dt)
@@ -193,13 +194,14 @@ def frame_times(weighting: str) -> list[float]:
     sim = Simulation(scene, device="cpu")
     sim.step(FRAME)
     path = tool_path(scene)
-    times, t = [], 0.0
+    times, t, cuts = [], 0.0, []
     while t < path.duration and len(times) < CUT_FRAMES:
         push_poses(sim, path, t, t + FRAME)
         t0 = time.perf_counter()
         stats = sim.step(FRAME)
+        cuts.append(stats.cut_triangles)
         if weighting == "exact fraction" and cutting(stats):
-            recast_exact(sim)
+            recast_exact(sim, cut_mesh(np.concatenate(cuts), "cpu"))
         if cutting(stats):
             times.append(time.perf_counter() - t0)
         t += FRAME
@@ -218,7 +220,7 @@ def pair_weights(case: Case, across: int) -> list[str]:
         d = case.scene(spacing)
         d["occlusion"] = {"samples_per_side": SAMPLES[weighting]}
         sim = Simulation(load_scene(d), device="cpu")
-        sim.cut(slit.triangles())
+        cuts = cut_mesh(sim.cut(slit.triangles()).cut_triangles, "cpu")
         weights[weighting] = sim.body.model.pair_weights.numpy()
     model = sim.body.model  # the same lattice and rows either way
     slots = np.flatnonzero(sim.body.occlusion.mask_of_slot.numpy()[:model.edge_slots] >= 0)
@@ -226,7 +228,6 @@ def pair_weights(case: Case, across: int) -> list[str]:
     once = owner < other
     slots, a, b = slots[once], owner[once], other[once]
     rest = model.rest.numpy().astype(np.float64)
-    cuts = sim.cut_surface.all_cuts()
     origins = sim.body.occlusion.origins(cuts).numpy().astype(np.float64)
     occluder = EmbreeOccluder(triangles_of(cuts))
     plain, disks = weights["plain visibility"][slots], weights["occlusion disks"][slots]
