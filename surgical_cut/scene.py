@@ -31,6 +31,7 @@ __all__ = [
     "load_scene",
     "default_scene_path",
     "DEFAULT_FRACTURE_TOUGHNESS",
+    "DEFAULT_TEAR_STRETCH",
     "DEFAULT_BLADE_FRICTION",
     "DEFAULT_BLADE_THICKNESS",
 ]
@@ -38,6 +39,12 @@ __all__ = [
 #: [J/m^2] the middle of the fracture toughness measured cutting porcine liver with a blade,
 #: 163 to 225 J/m^2 (Chanthasopeephan, Desai and Lau, IEEE TBME 2007)
 DEFAULT_FRACTURE_TOUGHNESS = 190.0
+#: [-] a bond breaks once longer than this many rest lengths: liver tears in tension at
+#: strains of a few tenths (human parenchyma, Untaroiu et al., JMBBM 2015; capsule 47 +- 29 %
+#: local ultimate strain, Brunon et al., J Biomech 2010), so a stretch of 2 (strain 1) is past
+#: all of them: it breaks only what tissue could not hold, never the strains of a press or
+#: an incision
+DEFAULT_TEAR_STRETCH = 2.0
 #: [-] Coulomb friction of a steel blade's sides on wet tissue: an assumption, to be measured
 #: for a given tool (lubricated steel on soft tissue is commonly put at 0.1 to 0.4)
 DEFAULT_BLADE_FRICTION = 0.2
@@ -128,7 +135,9 @@ class Material:
     """Isotropic material: ``youngs_modulus`` [Pa], ``poisson_ratio`` [-], ``density``
     [kg/m^3], ``damping`` [1/s] (mass-proportional); ``plasticity`` None for purely elastic;
     ``fracture_toughness`` [J/m^2], the work a cut takes per area of new cut (the blade's
-    force of cutting, ``surgical_cut.haptics.cutting``)."""
+    force of cutting, ``surgical_cut.haptics.cutting``); ``tear_stretch`` [-] (> 1), the
+    ratio of a bond's length to its rest length past which it breaks
+    (``surgical_cut.meshless.tearing``)."""
 
     youngs_modulus: float
     poisson_ratio: float
@@ -136,6 +145,7 @@ class Material:
     damping: float
     plasticity: Plasticity | None = None
     fracture_toughness: float = DEFAULT_FRACTURE_TOUGHNESS
+    tear_stretch: float = DEFAULT_TEAR_STRETCH
 
     @property
     def lame(self) -> tuple[float, float]:
@@ -361,7 +371,8 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
     mat = _mapping(top["material"], "material", {"youngs_modulus": True, "poisson_ratio": True,
                                                  "density": True, "damping": False,
                                                  "plasticity": False,
-                                                 "fracture_toughness": False})
+                                                 "fracture_toughness": False,
+                                                 "tear_stretch": False})
     material = Material(
         youngs_modulus=_positive(mat["youngs_modulus"], "material.youngs_modulus"),
         poisson_ratio=_number(mat["poisson_ratio"], "material.poisson_ratio", low=-1.0,
@@ -371,6 +382,8 @@ def load_scene(source: str | Path | Mapping[str, Any]) -> Scene:
         plasticity=_plasticity(mat["plasticity"]) if "plasticity" in mat else None,
         fracture_toughness=_number(mat.get("fracture_toughness", DEFAULT_FRACTURE_TOUGHNESS),
                                    "material.fracture_toughness", low=0.0),
+        tear_stretch=_number(mat.get("tear_stretch", DEFAULT_TEAR_STRETCH),
+                             "material.tear_stretch", low=1.0, low_open=True),
     )
 
     res = _mapping(top["resolution"], "resolution", {"phyxel_spacing": True, "grid_cell": True})

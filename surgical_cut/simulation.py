@@ -90,8 +90,9 @@ class FrameStats:
     in each, which add up to the frame: the cut's surface part, run during the substeps,
     counts as the cut's); ``poses``: tool poses consumed; ``cut``: what the blade's sweep
     did (None when the tool did not move); ``occlusion``: the disks the sweep's triangles
-    touched and the bonds they weakened, and ``pieces``: the body's pieces after the refit
-    (both None when nothing was cut); ``solver``: the frame's substeps (counts of
+    touched and the bonds they weakened (None when nothing was cut), and ``pieces``: the
+    body's pieces after a refit (None when no cut or tear changed a bond, nor a piece was
+    parked); ``solver``: the frame's substeps (counts of
     inverted, speed-clamped and contact phyxels, slow motion; 0 substeps while the body
     sleeps); ``surface_changed``: whether :meth:`Simulation.surface` differs from the last
     frame; ``triangles``: the surface's triangle count after the frame.
@@ -113,7 +114,8 @@ class SimulationStatus:
 
     ``device`` and ``integrator`` as made; ``phyxels``; ``triangles`` of the surface;
     ``nonmanifold_centres`` (pinched cell centres of the surface); ``bonds_severed``
-    (phyxel pairs a cut hid wholly); ``pieces``, ``rigid_pieces`` (cut off small enough to
+    (phyxel pairs a cut hid wholly) and ``bonds_torn`` (stretched past the tearing stretch,
+    ``meshless.tearing``), both counted as edge slots, two a pair; ``pieces``, ``rigid_pieces`` (cut off small enough to
     move rigidly) and ``parked_pieces`` (fallen away and fixed where they lie);
     ``softened_phyxels``; ``substep_s`` the solver's current step [s]; ``kernels_s`` what
     compiling or loading the kernels took [s]; ``queued_poses`` pushed and not yet
@@ -126,6 +128,7 @@ class SimulationStatus:
     triangles: int
     nonmanifold_centres: int
     bonds_severed: int
+    bonds_torn: int
     pieces: int
     rigid_pieces: int
     parked_pieces: int
@@ -276,10 +279,16 @@ class Simulation:
         return self._still_frames >= SLEEP_FRAMES
 
     def _after_step(self, stats: FrameStats) -> None:
-        """Parks fallen pieces every ``PARK_CHECK_FRAMES`` frames and counts frames at rest."""
+        """Breaks the bonds the step stretched past the tearing stretch (``ElasticBody.tear``),
+        parks fallen pieces every ``PARK_CHECK_FRAMES`` frames and counts frames at rest (a
+        tear is no rest)."""
+        torn = self.body.tear()
+        if torn is not None:
+            stats.pieces = torn
         if self.frame % PARK_CHECK_FRAMES == 0 and (parked := self.body.park_fallen()):
             stats.pieces = parked
-        still = stats.solver.contacts == 0 and stats.solver.max_speed < SLEEP_SPEED
+        still = (torn is None and stats.solver.contacts == 0
+                 and stats.solver.max_speed < SLEEP_SPEED)
         self._still_frames = self._still_frames + 1 if still else 0
 
     def _set_tool(self, path: list[ToolPose]) -> None:
@@ -421,7 +430,8 @@ class Simulation:
             device=self.device, integrator=self.scene.integrator, phyxels=self.body.model.count,
             triangles=len(self.surface()[1]),
             nonmanifold_centres=self.cut_surface.cubes.rest_surface.nonmanifold_centres,
-            bonds_severed=self.body.occlusion.severed, pieces=pieces.pieces,
+            bonds_severed=self.body.occlusion.severed, bonds_torn=self.body.tearing.torn,
+            pieces=pieces.pieces,
             rigid_pieces=pieces.rigid_pieces, parked_pieces=pieces.parked_pieces,
             softened_phyxels=self.body.model.softened, substep_s=self.body.solver.stable_dt,
             kernels_s=self.kernels_s, queued_poses=len(self._queue), frame=self.frame,

@@ -24,7 +24,7 @@ import warp as wp
 
 from .cut_surface import coupling_kernels
 from .devices import DEVICES_HELP, resolve_device
-from .meshless import elasticity, mls_kernels, pieces, rest_map, substepper
+from .meshless import elasticity, mls_kernels, pieces, rest_map, substepper, tearing
 from .meshless.explicit import kernels as explicit_kernels
 from .meshless.implicit import cg, coarse
 from .meshless.implicit import kernels as implicit_kernels
@@ -35,8 +35,8 @@ __all__ = ["warm_kernels", "KERNEL_MODULES"]
 
 #: Every module that holds kernels a session can launch.
 KERNEL_MODULES = (mls_kernels, elasticity, explicit_kernels, implicit_kernels, cg, coarse,
-                  substepper, pieces, rest_map, occlusion_kernels, splitting_cubes_kernels,
-                  coupling_kernels)
+                  substepper, pieces, tearing, rest_map, occlusion_kernels,
+                  splitting_cubes_kernels, coupling_kernels)
 
 
 def warm_kernels(device: str) -> float:

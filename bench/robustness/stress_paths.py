@@ -27,8 +27,10 @@ potential relative to the rest shape; their sum the body's mechanical energy E):
   out meanwhile (energy above rest decaying as exp(-c t) leaves D exp(-c T) / (1 -
   exp(-c T))); and every piece cut free is parked (fallen away and fixed, not falling);
 - ``intact``: no bond left at the end (a phyxel pair of weight > 0) is longer than
-  ``STRETCH_LIMIT`` rest lengths: the tissue has no fracture, so a piece a cut left on a
-  bridge of a few bonds hangs on a thread that stretches as far as the piece falls.
+  ``STRETCH_LIMIT`` rest lengths: a bond tears past the material's ``tear_stretch`` (2 in
+  the default scene, ``surgical_cut.meshless.tearing``), so a piece a cut left on a bridge
+  of a few bonds tears free and falls instead of hanging on a thread that stretches as far
+  as the piece falls.
 
 Time per path is the CPU time of its frames and checks in its worker process (one Warp CPU
 thread a worker; the wall-clock time too, which other work on the machine stretches). The
@@ -36,6 +38,7 @@ doc is written for the full 1,000 only.
 
     .venv/bin/python -m bench stress_paths                    # writes docs/results/stress_paths.md
     .venv/bin/python -m bench stress_paths --paths 60 --workers 1   # a quick look
+    .venv/bin/python -m bench stress_paths --indices 2 21 93       # those paths only
 """
 
 from __future__ import annotations
@@ -91,7 +94,8 @@ class PathRecord:
     phyxel at a frame's end, ``max_displacement`` [m] of the one farthest from its rest
     position (pieces that fell away included), ``max_stretch`` [-] of the longest bond left
     at the end over its rest length; ``clamped`` and ``inverted`` phyxel-steps,
-    ``slow_frames`` frames that hit the substep cap, summed; ``bonds_severed``, ``pieces``,
+    ``slow_frames`` frames that hit the substep cap, summed; ``bonds_severed`` (by cuts),
+    ``bonds_torn`` (edge slots, as ``SimulationStatus`` counts them), ``pieces``,
     ``free_pieces``, ``parked_pieces`` and ``triangles`` at the end, ``asleep`` whether the
     last frame slept; ``cpu_s`` and ``wall_s`` [s] the path's time."""
 
@@ -119,6 +123,7 @@ class PathRecord:
     inverted: int = 0
     slow_frames: int = 0
     bonds_severed: int = 0
+    bonds_torn: int = 0
     pieces: int = 1
     free_pieces: int = 0
     parked_pieces: int = 0
@@ -232,6 +237,7 @@ def _run(sim: Simulation, path, record: PathRecord) -> None:
     status = sim.status()
     pieces = body.pieces.stats
     record.bonds_severed, record.triangles = status.bonds_severed, status.triangles
+    record.bonds_torn = status.bonds_torn
     record.pieces, record.free_pieces = pieces.pieces, pieces.free_pieces
     record.parked_pieces = pieces.parked_pieces
 
@@ -267,14 +273,15 @@ def _worker_path(seed: int, index: int) -> PathRecord:
     return run_path(_SIMS, seed, index)
 
 
-def run(n: int, seed: int, workers: int) -> list[PathRecord]:
-    """Paths 0 to ``n`` - 1 of ``seed`` over ``workers`` processes (each with its own two
-    simulations), in index order."""
+def run(indices: list[int], seed: int, workers: int) -> list[PathRecord]:
+    """Paths ``indices`` of ``seed`` over ``workers`` processes (each with its own two
+    simulations), in the order given."""
+    n = len(indices)
     progress = Progress(n, unit="path")
     records = []
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn"),
                              initializer=_start_worker) as pool:
-        for record in pool.map(_worker_path, [seed] * n, range(n), chunksize=4):
+        for record in pool.map(_worker_path, [seed] * n, indices, chunksize=4):
             progress.step(f"path {record.index} {record.kind}")
             if record.failures:
                 progress.say(f"path {record.index} ({record.kind}, {record.integrator}) "
@@ -411,14 +418,23 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=2,
                         help="processes, each with its own simulations (default 2)")
+    parser.add_argument("--indices", type=int, nargs="+", metavar="INDEX",
+                        help="run only these paths (of --seed), instead of the first --paths")
     args = parser.parse_args()
+    indices = args.indices if args.indices else list(range(args.paths))
     code, start = commit(), time.perf_counter()
-    records = run(args.paths, args.seed, args.workers)
+    records = run(indices, args.seed, args.workers)
     elapsed = time.perf_counter() - start
     for check in CHECKS:
         print(f"{check:8s} {sum(r.passed(check) for r in records)} / {len(records)}")
+    for r in records:
+        if args.indices:
+            print(f"path {r.index} ({r.kind}, {r.integrator}): "
+                  f"{', '.join(r.failures) or 'passed'}; E max {r.energy_max:.3g} J, "
+                  f"longest bond {r.max_stretch:.3g}, torn {r.bonds_torn}, pieces "
+                  f"{r.pieces} ({r.free_pieces} free, {r.parked_pieces} parked) {r.error}")
     print(f"{len(records)} paths in {elapsed:.0f} s")
-    if args.paths == PATHS:
+    if not args.indices and args.paths == PATHS:
         write(records, args.seed, args.workers, describe(), code, elapsed)
     return 1 if any(r.failures for r in records) else 0
 

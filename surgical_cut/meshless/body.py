@@ -15,6 +15,7 @@ from .pieces import Pieces, PieceStats
 from .rest_map import RestMap
 from .sampling import sample_phyxels
 from .substepper import Substepper, SubstepStats
+from .tearing import Tearing
 
 __all__ = ["ElasticBody"]
 
@@ -25,8 +26,9 @@ class ElasticBody:
     It owns the ``model`` (rest positions, neighbour rows, moment inverses, volumes, pair
     weights, fixed phyxels), the current ``state`` (x, v, plastic strain) with the
     ``substepper`` that advances it, the ``solver`` (the scene's integrator), the
-    ``occlusion`` disks that weaken bonds across cuts, the ``pieces`` cut loose and the map
-    from the deformed body back to rest space. Others read these; only the body's methods
+    ``occlusion`` disks that weaken bonds across cuts, the ``tearing`` that breaks bonds
+    stretched past the material's tearing stretch, the ``pieces`` cut or torn loose and the
+    map from the deformed body back to rest space. Others read these; only the body's methods
     change them.
 
     Args:
@@ -41,6 +43,7 @@ class ElasticBody:
         self.solver = integrator(self.model, scene.gravity, scene.material.damping)
         self.substepper = Substepper(self.solver)
         self.occlusion = OcclusionDisks(self.model, scene.occlusion_samples_per_side)
+        self.tearing = Tearing(self.model, scene.material.tear_stretch)
         self._rest_map = RestMap(self.model)
         g = np.asarray(scene.gravity, np.float64)
         #: gravity's direction (unit), None without gravity
@@ -92,6 +95,16 @@ class ElasticBody:
         self.solver.refresh()
         return self.pieces.update() if occluded.newly_severed else self.pieces.stats
 
+    def tear(self) -> PieceStats | None:
+        """After a step: the bonds stretched past the tearing stretch break (``Tearing``),
+        the rows of their phyxels are refitted, the solver refreshed and the pieces
+        relabelled, as after a cut that severs them; the pieces' stats when a bond broke."""
+        if not self.tearing.tear(self.state):
+            return None
+        self.model.update_mls(self.tearing.changed)
+        self.solver.refresh()
+        return self.pieces.update()
+
     # -- the motion --------------------------------------------------------------------------
 
     def step(self, control: Control, dt: float, meanwhile=None) -> SubstepStats:
@@ -116,6 +129,7 @@ class ElasticBody:
         """Back to the uncut body at rest."""
         self.substepper.reset()
         self.occlusion.reset()
+        self.tearing.reset()
         self.model.pair_weights.fill_(1.0)
         self.model.update_mls()
         self.solver.refresh()

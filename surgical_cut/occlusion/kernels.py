@@ -136,9 +136,11 @@ def weigh_touched_pairs(touched_slot: wp.array(dtype=wp.int32),
                         mask_of_slot: wp.array(dtype=wp.int32), masks: wp.array2d(dtype=wp.int32),
                         samples: int, disk_samples: int, pair_weights: wp.array(dtype=float),
                         changed: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32)):
-    """w' = 1 - obscured / n for each touched pair, in its slot and its twin's; flags the rows
-    of both phyxels as changed (``counts[2]`` rows newly flagged, ``counts[3]`` slots that
-    reached weight 0)."""
+    """w' = 1 - obscured / n for each touched pair, in its slot and its twin's, unless the
+    pair's weight is lower already: a weight never rises (a bond torn, ``meshless.tearing``,
+    stays at 0 when a later cut's disk finds part of it visible); flags the rows of both
+    phyxels as changed (``counts[2]`` rows newly flagged, ``counts[3]`` slots that reached
+    weight 0)."""
     t = wp.tid()
     k = touched_slot[t]
     m = mask_of_slot[k]
@@ -146,7 +148,7 @@ def weigh_touched_pairs(touched_slot: wp.array(dtype=wp.int32),
     for r in range(samples):
         obscured += int(wp.bit_count(masks[m, r]))
     weight = 1.0 - float(obscured) / float(disk_samples)
-    if weight != pair_weights[k]:
+    if weight < pair_weights[k]:
         pair_weights[k] = weight
         if weight <= 0.0:
             wp.atomic_add(counts, 3, 1)

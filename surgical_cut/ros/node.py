@@ -744,6 +744,7 @@ class SurgicalCutNode(Node):
             ("bursts", str(self.bursts)),
             ("wrenches_published", str(self.wrenches)),
             ("bonds_severed", str(sim.bonds_severed)),
+            ("bonds_torn", str(sim.bonds_torn)),
             ("pieces", str(sim.pieces)),
             ("rigid_pieces", str(sim.rigid_pieces)),
             ("parked_pieces", str(sim.parked_pieces)),
