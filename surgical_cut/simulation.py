@@ -32,6 +32,7 @@ from typing import Sequence
 import numpy as np
 
 from .cut_surface import CutSurface
+from .cutting.primitives import tear_patches
 from .cutting.sweep import blade_stations, strip_triangles
 from .devices import resolve_device
 from .haptics.cutting import cutting_limits
@@ -284,7 +285,8 @@ class Simulation:
         tear is no rest)."""
         torn = self.body.tear()
         if torn is not None:
-            stats.pieces = torn
+            bonds, stats.pieces = torn
+            self._surface_takes_tear(bonds)
         if self.frame % PARK_CHECK_FRAMES == 0 and (parked := self.body.park_fallen()):
             stats.pieces = parked
         still = (torn is None and stats.solver.contacts == 0
@@ -358,6 +360,15 @@ class Simulation:
         """Rest-space cut triangles (K, 3, 3) [m] into the cut surface (the cut's stage)."""
         with timer("cut"):
             stats.cut = self.cut_surface.cut(rest)
+
+    def _surface_takes_tear(self, bonds: np.ndarray) -> None:
+        """The cut patches across torn bonds (rest positions [m] (P, 2, 3), ``tear_patches``)
+        into the cut history and the cut surface, as a blade's cut: the surface parts where
+        the bonds did. The bonds are gone already; the disks do not see the patches."""
+        patches = self.cut_surface.inside_grid(tear_patches(bonds[:, 0], bonds[:, 1]))
+        if len(patches):
+            self.cut_surface.record(patches)
+            self.cut_surface.cut(patches)
 
     def _local_model(self, stats: FrameStats) -> LocalModel:
         """The frame's contact and cut for the haptic loop (``LocalModel``): the frame's

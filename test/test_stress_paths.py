@@ -16,10 +16,7 @@ from bench.scenes import default_scene
 SEED = 0
 SAMPLE = 2 * len(KINDS)
 #: Paths of the sample that fail a check for a known reason; strict: one that passes is news.
-KNOWN = {
-    2: "a re-cut leaves a few phyxels on a bridge of bonds it nearly severed; with no fracture "
-       "they hang 12 cm below the block on a bond stretched 14 times (the bench's `intact`)",
-}
+KNOWN: dict[int, str] = {}
 BOUNDS = default_scene().bounds
 
 

@@ -95,15 +95,17 @@ class ElasticBody:
         self.solver.refresh()
         return self.pieces.update() if occluded.newly_severed else self.pieces.stats
 
-    def tear(self) -> PieceStats | None:
+    def tear(self) -> tuple[np.ndarray, PieceStats] | None:
         """After a step: the bonds stretched past the tearing stretch break (``Tearing``),
         the rows of their phyxels are refitted, the solver refreshed and the pieces
-        relabelled, as after a cut that severs them; the pieces' stats when a bond broke."""
-        if not self.tearing.tear(self.state):
+        relabelled, as after a cut that severs them. Returns the torn bonds' rest positions
+        [m] (P, 2, 3), one row a bond, with the pieces' stats; None when none broke."""
+        pairs = self.tearing.tear(self.state)
+        if not len(pairs):
             return None
         self.model.update_mls(self.tearing.changed)
         self.solver.refresh()
-        return self.pieces.update()
+        return self.model.rest.numpy()[pairs].astype(np.float64), self.pieces.update()
 
     # -- the motion --------------------------------------------------------------------------
 
@@ -130,7 +132,7 @@ class ElasticBody:
         self.substepper.reset()
         self.occlusion.reset()
         self.tearing.reset()
+        self.pieces.reset()  # first: it unfixes the parked phyxels, which the fits read
         self.model.pair_weights.fill_(1.0)
         self.model.update_mls()
         self.solver.refresh()
-        self.pieces.reset()

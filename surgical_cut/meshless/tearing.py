@@ -12,10 +12,17 @@ explicit integrator blow up.
 A bond's length depends only on its two phyxels' positions, the same from either of its
 rows, so both of its edge slots break in the same check and the result is the same whatever
 order the threads run in.
+
+The surface tears with it: ``cutting.primitives.tear_patches`` are square cut patches
+across each torn bond's midpoint, perpendicular to it in rest space, which the cut surface
+takes as it takes a blade's cut (``Simulation``: its walls open there, and its grid nodes
+stop following the phyxels across), so the surface parts where the bonds did instead of
+stretching between the two sides.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import warp as wp
 
 from .model import Model, State
@@ -30,10 +37,11 @@ def tear_stretched_bonds(slot_owner: wp.array(dtype=wp.int32),
                          neighbours: wp.array(dtype=wp.int32), rest: wp.array(dtype=wp.vec3),
                          x: wp.array(dtype=wp.vec3), limit: float,
                          pair_weights: wp.array(dtype=float), changed: wp.array(dtype=wp.int32),
-                         counts: wp.array(dtype=wp.int32)):
+                         counts: wp.array(dtype=wp.int32), torn: wp.array(dtype=wp.int32)):
     """Edge slot k: its bond (weight > 0) longer than ``limit`` times its rest length is set
-    to weight 0, and the rows of both its phyxels are flagged in ``changed``; ``counts[0]``
-    counts the slots torn. Padding slots (owner = neighbour) list no bond."""
+    to weight 0, the rows of both its phyxels are flagged in ``changed`` and k is listed in
+    ``torn`` (``counts[0]`` slots torn, in no set order). Padding slots (owner = neighbour)
+    list no bond."""
     k = wp.tid()
     i = slot_owner[k]
     j = neighbours[k]
@@ -44,7 +52,7 @@ def tear_stretched_bonds(slot_owner: wp.array(dtype=wp.int32),
         pair_weights[k] = 0.0
         changed[i] = 1
         changed[j] = 1
-        wp.atomic_add(counts, 0, 1)
+        torn[wp.atomic_add(counts, 0, 1)] = k
 
 
 class Tearing:
@@ -57,7 +65,8 @@ class Tearing:
             past which it breaks (> 1).
 
     ``changed`` (N,) int32 flags the rows whose bonds the last ``tear`` broke; ``torn`` the
-    edge slots broken since the last ``reset`` (both slots of a pair count).
+    edge slots broken since the last ``reset`` (both slots of a pair count, as
+    ``OcclusionDisks.severed`` counts them).
     """
 
     def __init__(self, model: Model, stretch: float):
@@ -68,23 +77,33 @@ class Tearing:
         d = model.device
         self.changed = wp.zeros(max(model.count, 1), dtype=wp.int32, device=d)
         self._count = wp.zeros(1, dtype=wp.int32, device=d)
+        self._slots = wp.zeros(max(model.edge_slots, 1), dtype=wp.int32, device=d)
+        self._owner = model.slot_owner.numpy()  # host copies of the rows: fixed
+        self._neighbour = model.neighbours.numpy()
         self.torn = 0
 
     def reset(self) -> None:
         """Nothing torn."""
         self.torn = 0
 
-    def tear(self, state: State) -> int:
-        """Breaks the bonds of ``state``'s positions stretched past ``stretch``; returns how
-        many edge slots it broke (``changed`` flags their rows; cleared first)."""
+    def tear(self, state: State) -> np.ndarray:
+        """Breaks the bonds of ``state``'s positions stretched past ``stretch``
+        (``changed`` flags their rows; cleared first). Returns the phyxel pairs it broke,
+        (P, 2) int, the lower index first, one row a pair, sorted; reads one count back
+        from the device, and the torn slots only when there are some."""
         m = self.model
         if m.count == 0 or m.edge_slots == 0:
-            return 0
+            return np.zeros((0, 2), np.int64)
         self.changed.zero_()
         self._count.zero_()
         wp.launch(tear_stretched_bonds, dim=m.edge_slots,
                   inputs=[m.slot_owner, m.neighbours, m.rest, state.x, self.stretch],
-                  outputs=[m.pair_weights, self.changed, self._count], device=m.device)
-        torn = int(self._count.numpy()[0])
-        self.torn += torn
-        return torn
+                  outputs=[m.pair_weights, self.changed, self._count, self._slots],
+                  device=m.device)
+        count = int(self._count.numpy()[0])
+        if count == 0:
+            return np.zeros((0, 2), np.int64)
+        self.torn += count
+        slots = self._slots.numpy()[:count]
+        i, j = self._owner[slots], self._neighbour[slots]
+        return np.unique(np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1), axis=0)
