@@ -204,3 +204,23 @@ def test_numpy_oracle_agrees_with_embree():
     pb = pa + rng.normal(size=(60, 3)) * 0.003
     want = EmbreeOccluder(tri).obscured(pa, pb, 16)
     assert np.abs(obscured(tri, pa, pb, 16) - want).max() <= 1 and want.sum() > 0
+
+
+def test_a_cut_never_raises_a_weight_a_torn_bond_stays_torn():
+    from surgical_cut.meshless.tearing import Tearing
+
+    torn, uncut = block(), block()
+    state = torn.state()
+    x = torn.rest.numpy().copy()
+    pulled = int(np.argmin(np.linalg.norm(x, axis=1)))  # the middle phyxel
+    x[pulled, 2] -= 20 * SPACING  # [m] past twice the length of its every bond
+    state.x.assign(x)
+    assert len(Tearing(torn, 2.0).tear(state))
+    broken = torn.pair_weights.numpy() == 0.0
+    tri = plane_triangles(torn.rest.numpy()[pulled] + [0.0011, 0.0, 0.0], [1, 0, 0], 0.05)
+    stats = OcclusionDisks(torn).update(tri)  # across half of the pulled phyxel's bonds
+    OcclusionDisks(uncut).update(tri)
+    weights, want = torn.pair_weights.numpy(), uncut.pair_weights.numpy()
+    assert stats.pairs > 0 and ((want > 0) & broken).any()  # the disks saw some of them
+    np.testing.assert_array_equal(weights[broken], 0.0)
+    np.testing.assert_array_equal(weights[~broken], want[~broken])

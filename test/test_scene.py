@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from surgical_cut import SceneError, default_scene_path, load_scene
-from surgical_cut.scene import BoxShape, MeshShape
+from surgical_cut.scene import DEFAULT_TEAR_STRETCH, BoxShape, MeshShape
 
 
 @pytest.fixture
@@ -28,6 +28,12 @@ def test_default_scene_is_the_liver_like_block():
     phyxels = np.prod(np.asarray(scene.shape.size) / scene.resolution.phyxel_spacing)
     assert 500 <= phyxels <= 1000
     np.testing.assert_allclose(scene.bounds, [[-0.03, -0.02, -0.01], [0.03, 0.02, 0.01]])
+    assert scene.material.tear_stretch == DEFAULT_TEAR_STRETCH  # a bond tears at twice its length
+
+
+def test_a_scene_may_set_the_tearing_stretch(scene_dict):
+    scene_dict["material"]["tear_stretch"] = 3
+    assert load_scene(scene_dict).material.tear_stretch == 3.0
 
 
 @pytest.mark.parametrize("plasticity, key, words", [
@@ -85,6 +91,10 @@ _DELETE = object()
     ("material.poisson_ratio", 0.5, "material.poisson_ratio", "(-1.0, 0.5)"),
     ("material.poisson_ratio", -1.0, "material.poisson_ratio", "(-1.0, 0.5)"),
     ("material.density", -1050.0, "material.density", "(0.0, inf]"),
+    ("material.tear_stretch", 1.0, "material.tear_stretch", "(1.0, inf]"),
+    ("material.tear_stretch", 0.5, "material.tear_stretch", "(1.0, inf]"),
+    ("material.tear_stretch", float("inf"), "material.tear_stretch", "finite number"),
+    ("material.tear_stretch", "2", "material.tear_stretch", "finite number"),
     ("tissue.shape.size", [0.06, -0.04, 0.02], "tissue.shape.size[1]", "(0.0, inf]"),
     ("tissue.shape.size", [0.06, 0.04], "tissue.shape.size", "list of 3"),
     ("tissue.shape.type", "torus", "tissue.shape.type", "box, sphere, cylinder, mesh"),
