@@ -57,26 +57,35 @@ class Solver(SolverBase):
         if self._stable_dt is None:
             omega = self.max_frequency()
             self._rest_dt = SAFETY * 2.0 / omega if omega > 0 else math.inf
-            self._rest_bound = self.stiffness_bound()
+            self._rest_rows = self.row_bounds()
             self._stable_dt = self._rest_dt
         return self._stable_dt
 
     def refresh(self) -> float:
         """After the model's rows changed (a cut): the substep shrinks by the square root of
-        the growth of the Gershgorin stiffness bound over its value at rest (cuts can make
-        one-sided fits stiffer than any row of the uncut body), never grows past the rest
-        one. Returns the new ``stable_dt`` [s]."""
+        the largest growth of a row's Gershgorin stiffness bound over its own at rest, never
+        grows past the rest one. Row by row, not the body's largest bound: a cut stiffens
+        the one-sided fits beside it, and the body's highest frequency rises with them
+        (16 % in a stress path, where the largest bound, at a clamped corner the cut never
+        came near, rose 1 %, and the explicit block blew up). Returns the new
+        ``stable_dt`` [s]."""
         _ = self.stable_dt  # measures the rest values first, if not yet done
-        bound = self.stiffness_bound()
-        scale = math.sqrt(self._rest_bound / bound) if bound > self._rest_bound else 1.0
-        self._stable_dt = self._rest_dt * scale
+        rows, rest = self.row_bounds(), self._rest_rows
+        held = rest > 0.0  # fixed rows (the clamps, pieces parked since) bound nothing
+        growth = float((rows[held] / rest[held]).max(initial=1.0))
+        self._stable_dt = self._rest_dt / math.sqrt(max(growth, 1.0))
         return self._stable_dt
 
     def stiffness_bound(self) -> float:
         """Largest Gershgorin bound of the rows of M^-1 K per unit modulus (a ratio only)."""
+        return float(self.row_bounds().max(initial=0.0))
+
+    def row_bounds(self) -> np.ndarray:
+        """Gershgorin bound of each phyxel's row of M^-1 K per unit modulus (N,) (0 for
+        fixed phyxels), on the host."""
         m = self.model
         if m.count == 0:
-            return 0.0
+            return np.zeros(0)
         spread = wp.zeros(m.count, dtype=float, device=m.device)
         bound = wp.zeros(m.count, dtype=float, device=m.device)
         wp.launch(compute_row_spread, dim=m.count,
@@ -88,7 +97,7 @@ class Solver(SolverBase):
                           m.rev_base, m.rev_degree,
                           m.edge_stride, m.rev_edge, m.slot_owner, spread, m.elastic_volume],
                   outputs=[bound], device=m.device)
-        return float(bound.numpy().max())
+        return bound.numpy()[:m.count].astype(np.float64)
 
     def max_frequency(self, iterations: int = 50, seed: int = 0) -> float:
         """Highest angular frequency omega_max [rad/s] of the body linearised at rest, by
