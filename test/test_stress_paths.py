@@ -2,7 +2,8 @@
 checked as the bench checks it (``bench/robustness/stress_paths.py``: no NaN, bounded energy,
 a closed surface, a body that settles, no bond left stretched), and the path generator's
 promises. The bench runs 1,000 (``python -m bench stress_paths``); this runs the first
-``SAMPLE``, one of each kind under each integrator, about 2 s of CPU each."""
+``SAMPLE`` (the 50 the issue asks for: each kind under each integrator four times and more),
+about 2 s of CPU each."""
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from bench.robustness.stress_paths import (INTEGRATORS, PathRecord, bond_stretch
 from bench.scenes import default_scene
 
 SEED = 0
-SAMPLE = 2 * len(KINDS)
+SAMPLE = 50
 #: Paths of the sample that fail a check for a known reason; strict: one that passes is news.
 KNOWN: dict[int, str] = {}
 BOUNDS = default_scene().bounds
