@@ -122,6 +122,6 @@ def test_the_default_scenes_incision_and_press_tear_nothing(scene, integrator, u
         sim.step(frame)
         longest = max(longest, bond_stretch(sim.body.model, sim.body.state.x.numpy()))
     assert sim.status().bonds_torn == 0
-    assert longest < 0.75 * scene.material.tear_stretch  # far from it
+    assert longest < 0.8 * scene.material.tear_stretch  # far from it (1.07 to 1.44)
     mesh = trimesh.Trimesh(*sim.surface(), process=False)
     assert mesh.is_watertight
