@@ -205,9 +205,9 @@ class Pieces:
 
     def update(self) -> PieceStats:
         """Labels the pieces of the current bonds and picks the rigid ones. Between two
-        labellings bonds only go (cuts sever them), so pieces only split: as many pieces as
-        the last labelling found are the same pieces, and then only their count is read
-        back (not the labels of every phyxel)."""
+        labellings bonds only go (cuts and tears sever them), so pieces only split: as many
+        pieces as the last labelling found are the same pieces, and then only their count
+        is read back (not the labels of every phyxel)."""
         if self.model.count == 0:
             return self.stats
         self._spread_labels()
