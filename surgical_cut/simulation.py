@@ -117,7 +117,8 @@ class SimulationStatus:
     ``nonmanifold_centres`` (pinched cell centres of the surface); ``bonds_severed``
     (phyxel pairs a cut hid wholly) and ``bonds_torn`` (stretched past the tearing stretch,
     ``meshless.tearing``), both counted as edge slots, two a pair; ``pieces``,
-    ``rigid_pieces`` (cut off small enough to move rigidly) and ``parked_pieces`` (fallen away and fixed where they lie);
+    ``rigid_pieces`` (cut off small enough to move rigidly) and ``parked_pieces`` (fallen
+    away and fixed where they lie);
     ``softened_phyxels``; ``substep_s`` the solver's current step [s]; ``kernels_s`` what
     compiling or loading the kernels took [s]; ``queued_poses`` pushed and not yet
     stepped; ``frame`` and ``time_s`` [s] since the start or the last reset.
