@@ -290,3 +290,23 @@ def test_a_slit_through_a_layer_ending_on_a_row_cuts_the_pairs_that_rise_past_it
     above = np.isclose(a[:, 0], 0.002) & (a[:, 2] > 0.003) & same_y
     np.testing.assert_array_equal(weights[above & beyond & (b[:, 2] > 0.001)], 0.0)
     np.testing.assert_array_equal(weights[above & np.isclose(b[:, 0], -0.002)], 1.0)
+
+
+def test_a_cut_never_raises_a_weight_a_torn_bond_stays_torn():
+    from surgical_cut.meshless.tearing import Tearing
+
+    torn, uncut = block(), block()
+    state = torn.state()
+    x = torn.rest.numpy().copy()
+    pulled = int(np.argmin(np.linalg.norm(x, axis=1)))  # the middle phyxel
+    x[pulled, 2] -= 20 * SPACING  # [m] past twice the length of its every bond
+    state.x.assign(x)
+    assert len(Tearing(torn, 2.0).tear(state))
+    broken = torn.pair_weights.numpy() == 0.0
+    tri = plane_triangles(torn.rest.numpy()[pulled] + [0.0011, 0.0, 0.0], [1, 0, 0], 0.05)
+    stats = OcclusionDisks(torn).update(tri)  # across half of the pulled phyxel's bonds
+    OcclusionDisks(uncut).update(tri)
+    weights, want = torn.pair_weights.numpy(), uncut.pair_weights.numpy()
+    assert stats.pairs > 0 and ((want > 0) & broken).any()  # the disks saw some of them
+    np.testing.assert_array_equal(weights[broken], 0.0)
+    np.testing.assert_array_equal(weights[~broken], want[~broken])
