@@ -14,9 +14,9 @@ from surgical_cut import Simulation
 from surgical_cut.meshless import Model, sample_phyxels
 from surgical_cut.meshless.tearing import Tearing
 
-#: Path 2 of seed 0 of the stress bench: a re-cut that leaves a few phyxels on a bridge of
-#: bonds it nearly severed.
-BRIDGE_PATH = 2
+#: Path 589 of seed 0 of the stress bench: a jump that leaves a piece on a bridge of a few
+#: bonds it nearly severed (held, they stretch to hundreds of rest lengths).
+BRIDGE_PATH = 589
 
 
 @pytest.fixture(scope="module")
