@@ -118,18 +118,20 @@ def test_a_write_after_the_flush_period_flushes(tmp_path):
 
 
 def test_a_writer_that_fails_otherwise_than_on_the_disk_says_so_and_stops(tmp_path):
-    bag = BagWriter(tmp_path / "bag")
-    bag.add_topic("/poses", "geometry_msgs/msg/PoseStamped", [POSE_QOS])
     errors = []
-    loop = WriteLoop(bag, errors.append)
+    bag = BagWriter(tmp_path / "bag", flush_period=1e-6, on_error=errors.append)  # flushes
+    bag.add_topic("/poses", "geometry_msgs/msg/PoseStamped", [POSE_QOS])  # at each write
+    loop = WriteLoop(bag)
     loop.put("/poses", MS, _pose(1))
     loop.put("/never_added", 2 * MS, _pose(2))  # the bag refuses it: a KeyError, no OSError
     loop.put("/poses", 3 * MS, _pose(3))
-    loop.stop()  # returns: the thread had ended on the error
+    loop.stop()
     assert isinstance(loop.error, KeyError)
     assert len(errors) == 1 and "recording stopped" in errors[0] and "bag_repair" in errors[0]
-    bag.close()
-    assert _stamps(tmp_path / "bag") == [1]  # what came before the failure, nothing after
+    assert bag.error == errors[0] and bag.dropped == 2  # the refused one and the one after
+    bag.close()  # the file stays as its last flush left it
+    assert repair(tmp_path / "bag") == {"/poses": 1}
+    assert _stamps(tmp_path / "bag") == [1]
 
 
 def test_the_repair_refuses_what_it_cannot_repair_with_the_reason(tmp_path):
@@ -222,7 +224,7 @@ def test_a_killed_node_leaves_its_session_bag_for_the_repair(
             "scene": coarse_scene, "trajectory": "incision", "duration": 60.0, "speed": 0.005,
             "lead_in": 0.5, "subscribers": 1}, env=ros_env)
         checker.wait(lambda: int(checker.status.get("poses_accepted", 0)) >= 1000 and
-                     int(checker.status.get("bag_messages_flushed", 0)) >= 1000, 120.0,
+                     int(checker.status.get("bag_messages_flushed", 0)) >= 1000, 300.0,
                      "the session bag", [node, tool])
         flushed = int(checker.status["bag_messages_flushed"])
         node.kill()

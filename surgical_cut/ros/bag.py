@@ -173,11 +173,24 @@ class BagWriter:
         if pending and self._on_flush is not None:
             self._on_flush()
 
+    def fail(self, reason: str, dropped: int = 0) -> None:
+        """Stops the recording for a ``reason`` outside the bag (the recorder's writer thread
+        failed), as a failed write does: ``dropped`` messages the failure lost and every
+        later one are counted as dropped, and the file stays as the last flush left it, for
+        the repair."""
+        with self._lock:
+            self._dropped += dropped
+            if self._error is None and self._writer is not None:
+                self._stop(f"{reason}; recording stopped")
+
     def _fail(self, exc: OSError) -> None:
-        """The first failed write: the recording stops, the file is let go as it is (its
-        complete chunks stay readable to the repair)."""
-        self._error = f"writing the bag {self.path} failed: {exc}; recording stopped " \
-            f"(surgical_cut_bag_repair {self.path} recovers what was flushed)"
+        """The first failed write: the recording stops (see ``_stop``)."""
+        self._stop(f"writing the bag {self.path} failed: {exc}; recording stopped")
+
+    def _stop(self, why: str) -> None:
+        """The recording stops: the file is let go as it is (its complete chunks stay
+        readable to the repair); the lock is held."""
+        self._error = f"{why} (surgical_cut_bag_repair {self.path} recovers what was flushed)"
         try:
             self._writer.abort()  # closes the file, whose buffer may fail to flush too
         except OSError:

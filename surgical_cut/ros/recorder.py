@@ -197,13 +197,12 @@ _STOP = object()
 class WriteLoop:
     """The writer thread: writes what the take thread handed on into the bag, and flushes
     it when the queue has been empty for the bag's flush period. An exception other than
-    the bag's own failed write (which the bag keeps as its :attr:`BagWriter.error`) ends the
-    thread: it is kept (:attr:`error`) and reported through ``on_error``, and the recording
-    stops."""
+    the bag's own failed write (which the bag handles) stops the recording as one does
+    (``BagWriter.fail``): it is kept (:attr:`error`), and the messages still coming are
+    counted as dropped, never left in the queue."""
 
-    def __init__(self, bag: BagWriter, on_error: Callable[[str], None]):
+    def __init__(self, bag: BagWriter):
         self._bag = bag
-        self._on_error = on_error
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self.backlog_max = 0  # most messages waiting for the writer at once
         self._error: BaseException | None = None
@@ -221,26 +220,27 @@ class WriteLoop:
 
     @property
     def error(self) -> BaseException | None:
-        """What ended the thread early, or None."""
+        """What stopped the recording from the writer thread, or None."""
         return self._error
 
     def _run(self) -> None:
-        try:
-            while True:
-                self.backlog_max = max(self.backlog_max, self._queue.qsize())
-                try:
-                    item = self._queue.get(timeout=self._bag.flush_period)
-                except queue.Empty:
+        while True:
+            self.backlog_max = max(self.backlog_max, self._queue.qsize())
+            try:
+                item = self._queue.get(timeout=self._bag.flush_period)
+            except queue.Empty:
+                item = None
+            if item is _STOP:
+                return
+            try:
+                if item is None:
                     self._bag.flush()
-                    continue
-                if item is _STOP:
-                    return
-                self._bag.write(*item)
-        except Exception as exc:  # noqa: BLE001 - kept, reported, and the recording stops
-            self._error = exc
-            self._on_error(f"the recorder's writer failed: {exc!r}; recording stopped "
-                           f"(surgical_cut_bag_repair {self._bag.path} recovers what was "
-                           "flushed)")
+                else:
+                    self._bag.write(*item)
+            except Exception as exc:  # noqa: BLE001 - the recording stops, the thread goes on
+                self._error = exc
+                self._bag.fail(f"the recorder's writer failed: {exc!r}",
+                               dropped=int(item is not None))
 
 
 class RecorderNode(Node):
@@ -284,7 +284,7 @@ class RecorderNode(Node):
         self._recordings: dict[str, TopicRecording | None] = {}
         self._unmatched: set[tuple[str, bytes]] = set()  # (topic, GID) warned about
         self._never_executed = NeverExecuted()
-        self._writer = WriteLoop(self.bag, self._on_bag_error)
+        self._writer = WriteLoop(self.bag)
         self._taker = TakeLoop(self.context, self._writer.put)
         self.create_timer(DISCOVERY_PERIOD_S, self._discover)
         self._discover()
@@ -374,8 +374,8 @@ class RecorderNode(Node):
                                 "out_of_order": p.out_of_order,
                                 "rate_hz": round(p.rate_hz, 3)} for p in publishers],
             }
-        error = self.bag.error or (None if self._writer.error is None else
-                                   repr(self._writer.error))
+        error = self.bag.error or (None if self._taker.error is None else
+                                   f"the take thread failed: {self._taker.error!r}")
         return {"complete": complete and error is None,
                 "error": error, "dropped_after_error": self.bag.dropped,
                 "writer_backlog_max": self._writer.backlog_max, "topics": topics}
@@ -399,10 +399,7 @@ class RecorderNode(Node):
         except RuntimeError as exc:
             self.get_logger().error(str(exc))
         self._writer.stop()
-        try:
-            self.bag.close()
-        except Exception as exc:  # noqa: BLE001 - after the writer's own failure
-            self.get_logger().error(f"cannot finish {self.bag.path}: {exc!r}")
+        self.bag.close()
         for recording in self._recordings.values():
             if recording is not None:
                 recording.taker.close()
