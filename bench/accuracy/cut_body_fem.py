@@ -43,7 +43,7 @@ from bench.machine import RESULTS, Progress, describe, write_doc
 from bench.scenes import FRAME, cutting, default_scene_dict, push_poses, tool_path
 from surgical_cut import Simulation, load_scene
 from surgical_cut.cut_surface import NodeCoupling
-from surgical_cut.occlusion import disk_samples
+from surgical_cut.occlusion import cut_mesh, disk_samples
 from surgical_cut.reference.cantilever import Cantilever
 from surgical_cut.reference.cut_fem import (SlitBody, mesh_body, slit_block, slit_cantilever,
                                             solve_body, versions)
@@ -134,12 +134,35 @@ def cases(quick: bool) -> list[Case]:
 
 # -- the meshless side -------------------------------------------------------------------------
 
+class CutLog:
+    """Every cut ``sim``'s body has met, as its occlusion disks met them (rest space, nudged):
+    the cut surface keeps no history, so the exact fraction's recast and the probes' rows,
+    which need every cut so far, take them from here. It wraps the surface's ``record``."""
+
+    def __init__(self, sim: Simulation):
+        self._triangles: list[np.ndarray] = []
+        record = sim.cut_surface.record
+
+        def logged(triangles: np.ndarray):
+            nudged, mesh = record(triangles)
+            self._triangles.append(np.asarray(nudged, np.float64))
+            return nudged, mesh
+
+        sim.cut_surface.record = logged
+        self.device = sim.body.model.device
+
+    def mesh(self) -> wp.Mesh | None:
+        """A BVH of every cut so far; None before the first."""
+        tri = [t for t in self._triangles if len(t)]
+        return cut_mesh(np.concatenate(tri), self.device) if tri else None
+
+
 def triangles_of(mesh: wp.Mesh) -> np.ndarray:
     """The triangles (K, 3, 3) [m] of a ``wp.Mesh``."""
     return mesh.points.numpy()[mesh.indices.numpy().reshape(-1, 3)].astype(np.float64)
 
 
-def recast_exact(sim: Simulation) -> int:
+def recast_exact(sim: Simulation, log: CutLog) -> int:
     """Gives every pair the disks touched the exact fraction of its disk the cuts leave
     visible (Embree, ``EXACT_SAMPLES`` per side, against every cut so far, seen from the
     disks' own origins), refits and relabels the body; returns the pairs recast."""
@@ -148,7 +171,7 @@ def recast_exact(sim: Simulation) -> int:
     if len(slots) == 0:
         return 0
     owner, other = model.slot_owner.numpy()[slots], model.neighbours.numpy()[slots]
-    cuts = sim.cut_surface.all_cuts()
+    cuts = log.mesh()
     origins = sim.body.occlusion.origins(cuts).numpy().astype(np.float64)
     a, b = np.minimum(owner, other), np.maximum(owner, other)
     hidden = EmbreeOccluder(triangles_of(cuts)).obscured(origins[a], origins[b], EXACT_SAMPLES)
@@ -168,13 +191,14 @@ def meshless(case: Case, across: int, weighting: str | None) -> dict:
     d = case.scene(spacing)
     d["occlusion"] = {"samples_per_side": SAMPLES[weighting or "occlusion disks"]}
     sim = Simulation(load_scene(d), device="cpu")
+    log = CutLog(sim)
     if weighting is not None:
         for slit in case.body.slits:
             sim.cut(slit.triangles())
         if weighting == "exact fraction":
-            recast_exact(sim)
+            recast_exact(sim, log)
     _, frames, dt = RELAX[case.kind]
-    probe = NodeCoupling(sim.body.model, case.points, sim.cut_surface.all_cuts())
+    probe = NodeCoupling(sim.body.model, case.points, log.mesh())
     last = None
     for _ in range(frames):
         sim.body.step(sim.control, dt)
@@ -191,6 +215,7 @@ def frame_times(weighting: str) -> list[float]:
     d["occlusion"] = {"samples_per_side": SAMPLES[weighting]}
     scene = load_scene(d)
     sim = Simulation(scene, device="cpu")
+    log = CutLog(sim)
     sim.step(FRAME)
     path = tool_path(scene)
     times, t = [], 0.0
@@ -199,7 +224,7 @@ def frame_times(weighting: str) -> list[float]:
         t0 = time.perf_counter()
         stats = sim.step(FRAME)
         if weighting == "exact fraction" and cutting(stats):
-            recast_exact(sim)
+            recast_exact(sim, log)
         if cutting(stats):
             times.append(time.perf_counter() - t0)
         t += FRAME
@@ -218,6 +243,7 @@ def pair_weights(case: Case, across: int) -> list[str]:
         d = case.scene(spacing)
         d["occlusion"] = {"samples_per_side": SAMPLES[weighting]}
         sim = Simulation(load_scene(d), device="cpu")
+        log = CutLog(sim)
         sim.cut(slit.triangles())
         weights[weighting] = sim.body.model.pair_weights.numpy()
     model = sim.body.model  # the same lattice and rows either way
@@ -226,7 +252,7 @@ def pair_weights(case: Case, across: int) -> list[str]:
     once = owner < other
     slots, a, b = slots[once], owner[once], other[once]
     rest = model.rest.numpy().astype(np.float64)
-    cuts = sim.cut_surface.all_cuts()
+    cuts = log.mesh()
     origins = sim.body.occlusion.origins(cuts).numpy().astype(np.float64)
     occluder = EmbreeOccluder(triangles_of(cuts))
     plain, disks = weights["plain visibility"][slots], weights["occlusion disks"][slots]
