@@ -30,6 +30,7 @@ BENCHES = {
     "occlusion_compare": "bench.accuracy.occlusion_compare",
     "mls_error_sources": "bench.accuracy.mls_error_sources",
     "cut_body_fem": "bench.accuracy.cut_body_fem",
+    "cut_body_geometry": "bench.accuracy.cut_body_geometry",
     "dynamics": "bench.accuracy.dynamics",
     "haptic_feedback": "bench.haptics.feedback",
     "newton_peer": "bench.peers.newton_peer",
