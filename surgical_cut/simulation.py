@@ -98,8 +98,8 @@ class FrameStats:
     sleeps); ``surface_changed``: whether :meth:`Simulation.surface` differs from the last
     frame; ``triangles``: the surface's triangle count after the frame;
     ``cut_triangles``: the frame's cut in rest space as the body's occlusion and the
-    surface's coupling met it (nudged by the splitting cubes' tie rule), (K, 3, 3) [m] (K = 0
-    when nothing was cut): what a caller that needs every cut so far keeps (the simulation
+    surface's coupling met it (nudged by the splitting cubes' tie rule), with the patches
+    of the bonds it tore, (K, 3, 3) [m] (K = 0 when nothing was cut): what a caller that needs every cut so far keeps (the simulation
     keeps none).
     """
 
@@ -293,7 +293,7 @@ class Simulation:
         torn = self.body.tear()
         if torn is not None:
             bonds, stats.pieces = torn
-            self._surface_takes_tear(bonds)
+            self._surface_takes_tear(bonds, stats)
         if self.frame % PARK_CHECK_FRAMES == 0 and (parked := self.body.park_fallen()):
             stats.pieces = parked
         still = (torn is None and stats.solver.contacts == 0
@@ -354,8 +354,9 @@ class Simulation:
             self.body.to_rest(tri.reshape(-1, 3)).reshape(-1, 3, 3))
 
     def _body_takes_cut(self, rest: np.ndarray, stats: FrameStats, timer: StageTimer) -> None:
-        """Rest-space cut triangles (K, 3, 3) [m] into the node coupling's, the body's disks
-        (the occlusion stage) and, when bonds changed, its refit and pieces (the model's)."""
+        """Rest-space cut triangles (K, 3, 3) [m] into the node coupling (``record``, nudged),
+        the body's disks (the occlusion stage) and, when bonds changed, its refit and pieces
+        (the model's)."""
         with timer("occlusion"):
             nudged, mesh = self.cut_surface.record(rest)
             stats.cut_triangles = nudged
@@ -370,13 +371,15 @@ class Simulation:
         with timer("cut"):
             stats.cut = self.cut_surface.cut(rest)
 
-    def _surface_takes_tear(self, bonds: np.ndarray) -> None:
+    def _surface_takes_tear(self, bonds: np.ndarray, stats: FrameStats) -> None:
         """The cut patches across torn bonds (rest positions [m] (P, 2, 3), ``tear_patches``)
-        into the node coupling and the splitting cubes, as a blade's cut: the surface parts
-        where the bonds did. The bonds are gone already; the disks do not see the patches."""
+        into the node coupling and the splitting cubes, as a blade's cut, and the frame's
+        ``cut_triangles``: the surface parts where the bonds did. The bonds are gone
+        already; the disks do not see the patches."""
         patches = self.cut_surface.inside_grid(tear_patches(bonds[:, 0], bonds[:, 1]))
         if len(patches):
-            self.cut_surface.record(patches)
+            nudged, _ = self.cut_surface.record(patches)
+            stats.cut_triangles = np.concatenate([stats.cut_triangles, nudged])
             self.cut_surface.cut(patches)
 
     def _local_model(self, stats: FrameStats) -> LocalModel:

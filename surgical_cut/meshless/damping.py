@@ -42,8 +42,9 @@ def _check(integrator: str) -> None:
 
 
 def step_factor(omega: float, dt: float, damping: float, integrator: str) -> complex:
-    """The factor z a step (the upper-half-plane root; real for an overdamped step) of a mode
-    of ``omega`` [rad/s] under steps of ``dt`` [s] and ``damping`` c [1/s]."""
+    """The factor z a step (one of the complex-conjugate pair: the phase's sign does not
+    matter to the callers; real for an overdamped step) of a mode of ``omega`` [rad/s]
+    under steps of ``dt`` [s] and ``damping`` c [1/s]."""
     _check(integrator)
     if integrator == "implicit":
         return 1.0 / (1.0 + 0.5 * damping * dt

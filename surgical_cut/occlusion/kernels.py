@@ -5,9 +5,10 @@ perpendicular to it, of radius ``DISK_RADIUS`` times half the origins' distance;
 samples are the centres of the cells of the square around it that fall inside the disk. A
 sample is obscured when a cut triangle lies on either of its rays from the origins of ``a``
 and ``b``. A phyxel's origin is its rest position, unless a cut passes closer than
-``STANDOFF`` times its cell's edge (``compute_occlusion_origins``). The frame of the disk
-depends only on (a, b), so the two edge slots of a pair (a's row and b's) see the same
-samples. Row r of a pair's mask is one 32-bit word (bit c: sample (r, c) obscured), written
+``STANDOFF`` times its cell's edge (``compute_occlusion_origins``, against the cut being
+cast: a pair's disk may sit a little differently for another cut). Within a cut the frame of
+the disk depends only on (a, b), so the two edge slots of a pair (a's row and b's) see the
+same samples. Row r of a pair's mask is one 32-bit word (bit c: sample (r, c) obscured), written
 by one thread.
 """
 

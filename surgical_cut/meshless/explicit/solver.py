@@ -66,9 +66,8 @@ class Solver(SolverBase):
         the largest growth of a row's Gershgorin stiffness bound over its own at rest, never
         grows past the rest one. Row by row, not the body's largest bound: a cut stiffens
         the one-sided fits beside it, and the body's highest frequency rises with them
-        (16 % in a stress path, where the largest bound, at a clamped corner the cut never
-        came near, rose 1 %, and the explicit block blew up). Returns the new
-        ``stable_dt`` [s]."""
+        while the largest bound, which may sit where the cut never came (a clamped corner),
+        barely moves (docs/design.md). Returns the new ``stable_dt`` [s]."""
         _ = self.stable_dt  # measures the rest values first, if not yet done
         rows, rest = self.row_bounds(), self._rest_rows
         held = rest > 0.0  # fixed rows (the clamps, pieces parked since) bound nothing
