@@ -220,8 +220,8 @@ def test_a_killed_node_leaves_its_session_bag_for_the_repair(
     try:
         checker.wait(lambda: checker.status.get("stream") == "waiting", STARTUP_S, "the node",
                      [node])
-        tool = processes("surgical_cut.ros.fake_tool", {
-            "scene": coarse_scene, "trajectory": "incision", "duration": 60.0, "speed": 0.005,
+        tool = processes("surgical_cut.ros.fake_tool", {  # streams past the wait's ceiling
+            "scene": coarse_scene, "trajectory": "incision", "duration": 400.0, "speed": 0.005,
             "lead_in": 0.5, "subscribers": 1}, env=ros_env)
         checker.wait(lambda: int(checker.status.get("poses_accepted", 0)) >= 1000 and
                      int(checker.status.get("bag_messages_flushed", 0)) >= 1000, 300.0,
