@@ -256,11 +256,7 @@ def test_rows_with_a_linear_fit_have_no_cell_term_and_match_the_oracle():
     rng = np.random.default_rng(6)
     x = rest + rng.normal(size=rest.shape) * 2e-4
     force = ref.elastic_forces(rest, x, rows, *weights, *args)
-    delta = rng.normal(size=rest.shape)
-    eps = 1e-7
-    slope = (ref.strain_energy(rest, x + eps * delta, rows, *weights, *args)
-             - ref.strain_energy(rest, x - eps * delta, rows, *weights, *args)) / (2 * eps)
-    assert -(force * delta).sum() == pytest.approx(slope, rel=1e-5)
+    _assert_minus_the_energy_gradient(force, rest, x, rows, weights, args, rng)
     solver = Solver(model, [0, 0, 0], 0.0)
     state, out = model.state(), model.state()
     state.x.assign(x.astype(np.float32))
@@ -308,6 +304,16 @@ def test_rigid_rotation_has_no_strain_energy_and_no_force(cloud):
     assert np.abs(accel).max() < model.mu * 1e-4 / (model.density * SPACING)
 
 
+def _assert_minus_the_energy_gradient(force, rest, x, rows, weights, args, rng):
+    """The oracle's forces at ``x`` are minus its energy's gradient: central differences of
+    the oracle energy along a random direction."""
+    delta = rng.normal(size=rest.shape)
+    eps = 1e-7
+    slope = (ref.strain_energy(rest, x + eps * delta, rows, *weights, *args)
+             - ref.strain_energy(rest, x - eps * delta, rows, *weights, *args)) / (2 * eps)
+    assert -(force * delta).sum() == pytest.approx(slope, rel=1e-5)
+
+
 def test_forces_match_oracle_and_are_minus_the_energy_gradient(cloud):
     model, rest, rows = cloud
     radii = model.radii.numpy().astype(np.float64)
@@ -318,12 +324,7 @@ def test_forces_match_oracle_and_are_minus_the_energy_gradient(cloud):
     rng = np.random.default_rng(2)
     x = rest + rng.normal(size=rest.shape) * 3e-4  # about 10 % strain, well nonlinear
     force = ref.elastic_forces(rest, x, rows, *weights, *args)
-    # oracle: central differences of the oracle energy along a random direction
-    delta = rng.normal(size=rest.shape)
-    eps = 1e-7
-    slope = (ref.strain_energy(rest, x + eps * delta, rows, *weights, *args)
-             - ref.strain_energy(rest, x - eps * delta, rows, *weights, *args)) / (2 * eps)
-    assert -(force * delta).sum() == pytest.approx(slope, rel=1e-5)
+    _assert_minus_the_energy_gradient(force, rest, x, rows, weights, args, rng)
     # momentum: internal forces sum to zero, and so do their torques (rotation invariance)
     np.testing.assert_allclose(force.sum(axis=0), 0.0, atol=1e-9 * np.abs(force).max())
     np.testing.assert_allclose(np.cross(x, force).sum(axis=0), 0.0,

@@ -71,15 +71,16 @@ def euler_bernoulli_tip_deflection(beam: Cantilever) -> float:
     return q * beam.length ** 4 / (8.0 * beam.youngs_modulus * inertia)
 
 
-def fem_tip_deflection(beam: Cantilever, cells_per_height: int = 4) -> float:
-    """Downward tip deflection [m] by linear elasticity on quadratic tetrahedra (scikit-fem),
-    the face x = 0 clamped, the centre of the free end face read."""
-    from skfem import (Basis, ElementTetP2, ElementVector, LinearForm, MeshTet, asm, condense,
-                       solve)
+def fem_elasticity(beam: Cantilever, cells_per_height: int):
+    """``beam`` on a tensor mesh of about ``cells_per_height`` cells across its height
+    (rounded up to even: the axis is a row of nodes; as many per width, cubes along the
+    length), P2 tetrahedra (scikit-fem): ``(mesh, basis, stiffness, (nx, ny, nz))``, the
+    stiffness of linear elasticity, nothing clamped."""
+    from skfem import Basis, ElementTetP2, ElementVector, MeshTet, asm
     from skfem.models.elasticity import lame_parameters, linear_elasticity
 
     ny = max(2, 2 * round(cells_per_height * beam.width / beam.height / 2))
-    nz = 2 * max(1, round(cells_per_height / 2))  # even: the axis is a row of nodes
+    nz = 2 * max(1, round(cells_per_height / 2))
     nx = max(2, round(cells_per_height * beam.length / beam.height))
     mesh = MeshTet.init_tensor(np.linspace(0, beam.length, nx + 1),
                                np.linspace(-beam.width / 2, beam.width / 2, ny + 1),
@@ -87,6 +88,15 @@ def fem_tip_deflection(beam: Cantilever, cells_per_height: int = 4) -> float:
     basis = Basis(mesh, ElementVector(ElementTetP2()))
     stiffness = asm(linear_elasticity(*lame_parameters(beam.youngs_modulus,
                                                        beam.poisson_ratio)), basis)
+    return mesh, basis, stiffness, (nx, ny, nz)
+
+
+def fem_tip_deflection(beam: Cantilever, cells_per_height: int = 4) -> float:
+    """Downward tip deflection [m] by linear elasticity on quadratic tetrahedra (scikit-fem),
+    the face x = 0 clamped, the centre of the free end face read."""
+    from skfem import LinearForm, asm, condense, solve
+
+    mesh, basis, stiffness, _ = fem_elasticity(beam, cells_per_height)
     weight = beam.density * beam.gravity
 
     @LinearForm

@@ -19,7 +19,7 @@ import scipy.optimize
 import scipy.sparse
 import scipy.sparse.linalg
 
-from .cantilever import Cantilever
+from .cantilever import Cantilever, fem_elasticity
 
 __all__ = ["FemBeam", "fem_beam", "fem_modes", "fem_response", "euler_bernoulli_frequency",
            "timoshenko_frequency", "cowper_shear_coefficient"]
@@ -48,20 +48,10 @@ def fem_beam(beam: Cantilever, cells_per_height: int) -> FemBeam:
     """K, M and the unit body load of ``beam`` on a tensor mesh of ``cells_per_height``
     cells across its height (even; as many per width, cubes along the length), P2
     tetrahedra."""
-    from skfem import (Basis, BilinearForm, ElementTetP2, ElementVector, LinearForm, MeshTet,
-                       asm)
+    from skfem import BilinearForm, LinearForm, asm
     from skfem.helpers import dot
-    from skfem.models.elasticity import lame_parameters, linear_elasticity
 
-    nz = 2 * max(1, round(cells_per_height / 2))  # even: the axis is a row of nodes
-    ny = max(2, 2 * round(nz * beam.width / beam.height / 2))
-    nx = max(2, round(nz * beam.length / beam.height))
-    mesh = MeshTet.init_tensor(np.linspace(0, beam.length, nx + 1),
-                               np.linspace(-beam.width / 2, beam.width / 2, ny + 1),
-                               np.linspace(-beam.height / 2, beam.height / 2, nz + 1))
-    basis = Basis(mesh, ElementVector(ElementTetP2()))
-    stiffness = asm(linear_elasticity(*lame_parameters(beam.youngs_modulus,
-                                                       beam.poisson_ratio)), basis)
+    mesh, basis, stiffness, cells = fem_elasticity(beam, cells_per_height)
     rho = beam.density
 
     @BilinearForm
@@ -79,7 +69,7 @@ def fem_beam(beam: Cantilever, cells_per_height: int) -> FemBeam:
     node = int(np.argmin(np.linalg.norm(mesh.p.T - beam.tip, axis=1)))
     tip = int(np.searchsorted(free, basis.nodal_dofs[2, node]))
     return FemBeam(stiffness[free][:, free].tocsr(), mass[free][:, free].tocsr(),
-                   weight[free], tip, basis.N, (nx, ny, nz))
+                   weight[free], tip, basis.N, cells)
 
 
 def fem_modes(system: FemBeam, count: int = 6) -> tuple[np.ndarray, np.ndarray]:
